@@ -100,7 +100,7 @@ from micronav.core.rotations import rotvec_to_dcm, skew
 from micronav.core.sensor_spec import ImuSpec
 from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import C_LIGHT, DEG, G0
-from micronav.estimation import _kernels, strapdown
+from micronav.estimation import _kernels, _loop_kernel, strapdown
 from micronav.estimation.integrity import (
     EventLog,
     FdeConfig,
@@ -114,6 +114,7 @@ from micronav.estimation.layout import MICRONAV15, StateLayout
 from micronav.estimation.measurements.altimeter import AltimeterContext, AltimeterModel
 from micronav.estimation.measurements.pseudorange import MIN_SCALING_ELEVATION, PseudorangeModel
 from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
+from micronav.estimation.terrain_grid import TerrainGrid
 
 #: The main filter's error state (estimated minus true), see the module docstring.
 LAYOUT = StateLayout(
@@ -212,7 +213,10 @@ class MainFilterConfig:
     non-finite), which widens the velocity and attitude covariance by ``(sigma T)^2`` for a
     gap of length T; ``reset_pos_sigma_m``, ``reset_vel_sigma_mps`` the covariance a
     ``gnss_reset`` widens position and velocity to. ``use_numba``: the compiled kernels of
-    :mod:`micronav.estimation._kernels` (False: their numpy references, for tests).
+    :mod:`micronav.estimation._kernels` (False: their numpy references, for tests);
+    ``fused_loop``: with ``use_numba``, :func:`run_main_filter` walks its nodes in the
+    compiled loop of :mod:`micronav.estimation._loop_kernel` (bit-identical to the per-node
+    Python loop, which False selects).
     """
 
     accel_vrw: float
@@ -254,6 +258,7 @@ class MainFilterConfig:
     reset_vel_sigma_mps: float = 10.0
     pr_noise_corr_s: float = 0.25
     use_numba: bool = True
+    fused_loop: bool = True
 
     def __post_init__(self):
         for f in fields(self):
@@ -271,7 +276,8 @@ class MainFilterConfig:
                 if int(v) != v or v < lowest:
                     raise ValueError(f"MainFilterConfig.{f.name} must be an integer >= {lowest}, got {v!r}")
                 object.__setattr__(self, f.name, int(v))
-            elif f.name in ("floor_elevation_scaling", "use_pseudorange_rate", "prr_clock_mean_rate", "use_numba"):
+            elif f.name in ("floor_elevation_scaling", "use_pseudorange_rate", "prr_clock_mean_rate", "use_numba",
+                            "fused_loop"):
                 object.__setattr__(self, f.name, bool(v))
             elif f.name.endswith("_tau") or f.name in ("gate_sigma", "range_bias_tau_s", "range_bias_retention_s"):
                 if not float(v) > 0.0:
@@ -551,6 +557,8 @@ class MainFilter:
                                                      config.prr_clock_mean_rate)
         self.altimeter = (None if terrain is None
                           else AltimeterModel(L, terrain, np.asarray(config.lever_alt_b), config.alt_floor_m))
+        #: the terrain as a DEM grid (what the fused loop can evaluate), else None
+        self.terrain_grid = terrain if isinstance(terrain, TerrainGrid) else None
         self.epoch_interval_s = None
         # ---- integrity
         self.events = EventLog()
@@ -645,8 +653,9 @@ class MainFilter:
                                                      cfg.gyro_sf_misalign, cfg.accel_sf_misalign, cfg.sf_misalign_tau)
         if filled is not None and np.any(filled):  # held IMU samples: unknown change of the inputs
             gap = float(np.sum(np.diff(t)[np.asarray(filled, dtype=bool)]))
-            q_vel += (cfg.imu_gap_accel_mps2 * gap) ** 2
-            q_att += (cfg.imu_gap_rate_radps * gap) ** 2
+            ga, gg = cfg.imu_gap_accel_mps2 * gap, cfg.imu_gap_rate_radps * gap
+            q_vel += ga * ga
+            q_att += gg * gg
         if cfg.use_numba and self._structured:
             P = np.empty_like(self.P)
             _kernels._propagate_struct_kernel(self.P, self._F0, grad, fsf, C_mid, dts, DT, self._q, q_vel, q_att,
@@ -974,7 +983,8 @@ class MainFilter:
             a_ter = np.empty(ma)
             a_meas = np.empty(ma)
             a_sig = np.empty(ma)
-            lever_e = self.C_e_b @ self._lever_alt
+            lever_e = np.empty(3)
+            _loop_kernel.matvec3(self.C_e_b, self._lever_alt, lever_e)
             keep = np.ones(ma, dtype=bool)
             for a, (h, sg, tm) in enumerate(alt):
                 d = 0.0 if tm is None else float(tm) - self.t
@@ -1016,9 +1026,20 @@ class MainFilter:
             fde.w_threshold if on else 0.0, fde.max_exclusions if on else 0, fde.cusum_k if on else 0.0,
             fde.cusum_h if on else math.inf, fde.bias_z if on else math.inf, g_pos, g_neg, self._pr_infl, flag_ch, z_ch,
             bz_ch, prr_flag_ch, slip_ch, alt_flag, st, info)
-        out = _stats(st)
         if not has:
-            return out
+            return _stats(st)
+        return self._node_post(obs, k, t, status, interval, tp, prn, slot_ch, quar_ch, flag_ch, z_ch, bz_ch, slip_ch,
+                               st, info, pp, pph, pl)
+
+    def _node_post(self, obs, k, t, status, interval, tp, prn, slot_ch, quar_ch, flag_ch, z_ch, bz_ch, slip_ch, st,
+                   info, pp, pph, pl) -> UpdateStats:
+        """What :meth:`_node_fast` does after the fused kernel for a receiver epoch (also the
+        compiled loop's hand-back, :mod:`~micronav.estimation._loop_kernel`): the epoch's
+        records, the events, the FDE bookkeeping, the sky state."""
+        K = _kernels
+        cfg = self.config
+        mon = self.monitor
+        out = _stats(st)
         self._ch_prev = (pp, pph, pl, t)
         self._t_prev_epoch = t
         self._epoch_z = (z_ch, bz_ch)
@@ -1398,78 +1419,272 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
     vel = np.empty((K, 3))
     Cs = np.empty((K, 3, 3))
     pos[0], vel[0], Cs[0] = flt.pos_e, flt.vel_e, flt.C_e_b
-    ep_node, ep_stats, ep_x, ep_sigma, ep_bias = [], [], [], [], []
-    ho_t, ho_pos, ho_vel, ho_C, ho_x, ho_P = [], [], [], [], [], []
-    nan_bias = np.full(n_ch if flt.nb else 0, np.nan)
-    nan_z = (np.full(n_ch, np.nan),) * 2
-    ep_z = []
-    j_prev = 0
-    for j in events:
-        if j > j_prev:
-            k0, k1 = nodes[j_prev], nodes[j]
-            nav = flt.predict(imu.slice(k0, k1), None if filled is None else filled[k0:k1])
-            local = nodes[j_prev + 1 : j + 1] - k0
-            pos[j_prev + 1 : j + 1] = nav.pos_f[local]
-            vel[j_prev + 1 : j + 1] = nav.vel_f[local]
-            Cs[j_prev + 1 : j + 1] = nav.C_f_b[local]
-            j_prev = j
-        if j in ev_gnss or j in ev_alt:
-            cp = flt.checkpoint()
-            ks = ev_gnss.get(j, ())
-            ia = ev_alt.get(j)
-            stats = flt.correct(gnss, ks, () if ia is None else [(h_alt[i], s_alt[i], t_alt[i]) for i in ia])
-            bias = nan_bias
-            zz = nan_z
-            if not math.isfinite(float(flt.P.sum()) + float(flt.dx.sum())):
-                flt.restore(cp)
-                flt.events.add(t_nodes[j], "nonfinite_update", "a non-finite correction was undone")
-                stats = UpdateStats()
-            elif ks:
-                zz = flt._epoch_z
-                if flt.nb:
-                    bias = nan_bias.copy()
-                    ch_b, sl_b = flt._epoch_bias
-                    bias[ch_b] = flt.range_bias[sl_b] - flt.dx[n + sl_b]
-            flt.feedback()
-            pos[j], vel[j], Cs[j] = flt.pos_e, flt.vel_e, flt.C_e_b
-            ep_node.append(j)
-            ep_stats.append(stats)
-            ep_x.append(flt.state_vector())
-            ep_sigma.append(np.sqrt(flt.P.diagonal()[:n]))
-            ep_bias.append(bias)
-            ep_z.append(zz)
+    n_stats = len(UpdateStats._fields)
+    E = len(events)
+    ep_node = np.zeros(E, dtype=np.int64)
+    ep_st = np.zeros((E, n_stats))
+    ep_x = np.zeros((E, 10))
+    ep_sig = np.zeros((E, n))
+    n_bias = n_ch if flt.nb else 0
+    ep_bias = np.full((E, n_bias), np.nan)
+    ep_z = np.full((E, n_ch), np.nan)
+    ep_bz = np.full((E, n_ch), np.nan)
+    H = sum(ev_hand.values())
+    ho_t = np.zeros(H)
+    ho_pos = np.zeros((H, 3))
+    ho_vel = np.zeros((H, 3))
+    ho_C = np.zeros((H, 3, 3))
+    ho_x = np.zeros((H, 10))
+    ho_P = np.zeros((H, n, n))
+    cnt = {"ep": 0, "ho": 0}
+
+    def finish_correction(j: int, cp, stats: UpdateStats, ks) -> None:
+        """The node's records after its correction (the estimate not yet fed back)."""
+        e = cnt["ep"]
+        if not math.isfinite(float(flt.P.sum()) + float(flt.dx.sum())):
+            flt.restore(cp)
+            flt.events.add(t_nodes[j], "nonfinite_update", "a non-finite correction was undone")
+            stats = UpdateStats()
+        elif ks:
+            ep_z[e], ep_bz[e] = flt._epoch_z
+            if flt.nb:
+                ch_b, sl_b = flt._epoch_bias
+                ep_bias[e, ch_b] = flt.range_bias[sl_b] - flt.dx[n + sl_b]
+        flt.feedback()
+        pos[j], vel[j], Cs[j] = flt.pos_e, flt.vel_e, flt.C_e_b
+        ep_node[e] = j
+        ep_st[e] = np.array(stats, dtype=float)
+        ep_x[e] = flt.state_vector()
+        ep_sig[e] = np.sqrt(flt.P.diagonal()[:n])
+        cnt["ep"] = e + 1
+
+    def correction_node(j: int) -> None:
+        cp = flt.checkpoint()
+        ks = ev_gnss.get(j, ())
+        ia = ev_alt.get(j)
+        stats = flt.correct(gnss, ks, () if ia is None else [(h_alt[i], s_alt[i], t_alt[i]) for i in ia])
+        finish_correction(j, cp, stats, ks)
+
+    def handover_node(j: int) -> None:
         for _ in range(ev_hand.get(j, 0)):
             flt.feedback()
-            ho_t.append(t_nodes[j])
-            ho_pos.append(flt.pos_e.copy())
-            ho_vel.append(flt.vel_e.copy())
-            ho_C.append(flt.C_e_b.copy())
-            ho_x.append(flt.state_vector())
-            ho_P.append(flt.P[:n, :n].copy())
+            h = cnt["ho"]
+            ho_t[h] = t_nodes[j]
+            ho_pos[h], ho_vel[h], ho_C[h] = flt.pos_e, flt.vel_e, flt.C_e_b
+            ho_x[h] = flt.state_vector()
+            ho_P[h] = flt.P[:n, :n]
+            cnt["ho"] = h + 1
 
-    st = np.array(ep_stats, dtype=float).reshape(-1, len(UpdateStats._fields))
+    if config.use_numba and config.fused_loop and flt._structured:
+        _run_fused(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, gnss, (t_alt, h_alt, s_alt)
+                   if altimeter is not None else None, (pos, vel, Cs),
+                   (ep_node, ep_st, ep_x, ep_sig, ep_bias, ep_z, ep_bz), (ho_t, ho_pos, ho_vel, ho_C, ho_x, ho_P),
+                   cnt, correction_node, finish_correction, handover_node)
+    else:
+        j_prev = 0
+        for j in events:
+            if j > j_prev:
+                k0, k1 = nodes[j_prev], nodes[j]
+                nav = flt.predict(imu.slice(k0, k1), None if filled is None else filled[k0:k1])
+                local = nodes[j_prev + 1 : j + 1] - k0
+                pos[j_prev + 1 : j + 1] = nav.pos_f[local]
+                vel[j_prev + 1 : j + 1] = nav.vel_f[local]
+                Cs[j_prev + 1 : j + 1] = nav.C_f_b[local]
+                j_prev = j
+            if j in ev_gnss or j in ev_alt:
+                correction_node(j)
+            handover_node(j)
+
+    ne = cnt["ep"]
+    st = ep_st[:ne]
     col = {name: i for i, name in enumerate(UpdateStats._fields)}
-    ex = np.array(ep_x).reshape(-1, 10)
-    hx = np.array(ho_x).reshape(-1, 10)
+    ex = ep_x[:ne]
+    hx = ho_x
+    ep_node = ep_node[:ne]
     ints = lambda name: st[:, col[name]].astype(int)  # noqa: E731
     return MainFilterResult(
         t=t_nodes, pos_e=pos, vel_e=vel, C_e_b=Cs,
-        epoch_t=t_nodes[np.asarray(ep_node, dtype=int)], epoch_node=np.asarray(ep_node, dtype=int),
+        epoch_t=t_nodes[ep_node], epoch_node=ep_node,
         accel_bias_b=ex[:, 0:3], gyro_bias_b=ex[:, 3:6], clock_bias_m=ex[:, 6], clock_drift_mps=ex[:, 7],
-        alt_bias_m=ex[:, 9], sigma=np.array(ep_sigma).reshape(-1, n),
+        alt_bias_m=ex[:, 9], sigma=ep_sig[:ne],
         nis=st[:, col["nis"]], nis_dof=ints("dof"), pr_used=ints("pr_used"), pr_rejected=ints("pr_rejected"),
         prr_used=ints("prr_used"), prr_rejected=ints("prr_rejected"), alt_used=ints("alt_used"),
         alt_rejected=ints("alt_rejected"),
-        handover_t=np.asarray(ho_t, dtype=float), handover_pos_e=np.array(ho_pos).reshape(-1, 3),
-        handover_vel_e=np.array(ho_vel).reshape(-1, 3), handover_C_e_b=np.array(ho_C).reshape(-1, 3, 3),
+        handover_t=ho_t, handover_pos_e=ho_pos, handover_vel_e=ho_vel, handover_C_e_b=ho_C,
         handover_accel_bias_b=hx[:, 0:3], handover_gyro_bias_b=hx[:, 3:6], handover_clock=hx[:, 6:9],
-        handover_alt_bias_m=hx[:, 9], handover_P=np.array(ho_P).reshape(-1, n, n),
+        handover_alt_bias_m=hx[:, 9], handover_P=ho_P,
         events=flt.events.freeze(), pr_excluded=ints("pr_excluded"), prr_discarded=ints("prr_discarded"),
         nis_pr=st[:, col["nis_pr"]], nis_prr=st[:, col["nis_prr"]], nis_alt=st[:, col["nis_alt"]],
-        range_bias_m=np.array(ep_bias).reshape(len(ep_node), -1),
-        pr_z=np.array([a for a, _ in ep_z]).reshape(len(ep_node), -1),
-        pr_bias_z=np.array([b for _, b in ep_z]).reshape(len(ep_node), -1),
+        range_bias_m=ep_bias[:ne], pr_z=ep_z[:ne], pr_bias_z=ep_bz[:ne],
     )
+
+
+def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, gnss, alt, out_nav,
+               out_ep, out_ho, cnt, correction_node, finish_correction, handover_node) -> None:
+    """Walk the events in :func:`micronav.estimation._loop_kernel.run_events`, doing in
+    Python the nodes it hands back (same results as the per-node loop of
+    :func:`run_main_filter`)."""
+    LK = _loop_kernel
+    K = _kernels
+    cfg = flt.config
+    mon = flt.monitor
+    n_ev = len(events)
+    events_a = np.asarray(events, dtype=np.int64)
+    ev_k = np.full(n_ev, -1, dtype=np.int64)
+    ev_a0 = np.zeros(n_ev, dtype=np.int64)
+    ev_a1 = np.zeros(n_ev, dtype=np.int64)
+    ev_h = np.zeros(n_ev, dtype=np.int64)
+    alt_list = []
+    for i, j in enumerate(events):
+        ks = ev_gnss.get(j)
+        if ks is not None:
+            ev_k[i] = ks[0] if len(ks) == 1 else -2
+        ia = ev_alt.get(j)
+        ev_a0[i] = len(alt_list)
+        if ia:
+            alt_list.extend(ia)
+        ev_a1[i] = len(alt_list)
+        ev_h[i] = ev_hand.get(j, 0)
+    # the prediction's held-sample widening per event interval (as MainFilter.predict forms it)
+    has_fill = np.zeros(n_ev, dtype=np.bool_)
+    gap = np.zeros(n_ev)
+    if filled is not None:
+        t_imu = np.asarray(imu.t, dtype=float)
+        j_prev = 0
+        for i, j in enumerate(events):
+            if j > j_prev:
+                k0, k1 = nodes[j_prev], nodes[j]
+                f = filled[k0:k1]
+                if np.any(f):
+                    has_fill[i] = True
+                    gap[i] = float(np.sum(np.diff(t_imu[k0:k1 + 1])[np.asarray(f, dtype=bool)]))
+                j_prev = j
+    f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+    imu_t, imu_dth, imu_dv = f64(imu.t), f64(imu.dtheta_b), f64(imu.dvel_b)
+    if gnss is not None and len(gnss.t):
+        S = gnss.prn.shape[1]
+        g_prn = np.ascontiguousarray(gnss.prn, dtype=np.int64)
+        gn = (f64(gnss.t), np.ascontiguousarray(gnss.mode, dtype=np.int64), g_prn, f64(gnss.sat_pos_e),
+              f64(gnss.sat_vel_e), f64(gnss.sat_clk_s), f64(gnss.sat_clk_drift), f64(gnss.iono_m), f64(gnss.tropo_m),
+              f64(gnss.elevation), f64(gnss.pseudorange_m), f64(gnss.pseudorange_rate_mps), f64(gnss.sigma_pr_m),
+              f64(gnss.sigma_prr_mps), np.isfinite(gnss.carrier_phase_cyc),
+              np.ascontiguousarray(gnss.lock_count, dtype=np.int64))
+        if mon is not None and g_prn.size and g_prn.max() >= 0:
+            mon._ensure(g_prn[g_prn >= 0])
+    else:
+        S = 0
+        z2, z1, z3 = np.zeros((1, 0)), np.zeros(1), np.zeros((1, 0, 3))
+        gn = (z1, np.zeros(1, dtype=np.int64), np.zeros((1, 0), dtype=np.int64), z3, z3, z2, z2, z2, z2, z2, z2, z2,
+              z2, z2, np.zeros((1, 0), dtype=bool), np.zeros((1, 0), dtype=np.int64))
+    if alt is not None:
+        al = (f64(alt[0]), f64(alt[1]), f64(alt[2]), np.asarray(alt_list, dtype=np.int64), f64(flt._lever_alt))
+    else:
+        al = (np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(3))
+    tg = flt.terrain_grid
+    terr = (tg.lat0, tg.lon0, tg.dlat, tg.dlon, tg.height_m) if tg is not None else (0.0, 0.0, 1.0, 1.0,
+                                                                                      np.zeros((1, 1)))
+    fde = cfg.fde if mon is not None else None
+    on = fde is not None
+    gate2 = cfg.gate_sigma**2 if math.isfinite(cfg.gate_sigma) else math.inf
+    inv_ta, inv_tg, inv_talt = flt._inv_tau
+    cf = np.array([inv_ta, inv_tg, inv_talt, flt._bias_inv_tau, cfg.gyro_sf_misalign, cfg.accel_sf_misalign,
+                   cfg.sf_misalign_tau, cfg.imu_gap_accel_mps2, cfg.imu_gap_rate_radps, _GRADIENT_REFRESH_M,
+                   _MAX_TIME_OFFSET_S, cfg.range_bias_retention_s, gate2, cfg.range_bias_sigma_m, cfg.range_bias_iono_m,
+                   cfg.alt_floor_m, cfg.pr_floor_m, cfg.prr_floor_mps, cfg.elevation_mask_rad,
+                   fde.w_threshold if on else 0.0, fde.cusum_k if on else 0.0, fde.cusum_h if on else math.inf,
+                   fde.bias_z if on else math.inf, flt._pr_infl, 0.0, C_LIGHT, *flt._lever_gnss, 0.0,
+                   earth.A, earth.B, earth.E2])
+    cf[24] = 0.0  # unused slot (omega_e is an array below)
+    ci = np.array([cfg.imu_per_step, LAYOUT.n, cfg.min_satellites, fde.max_exclusions if on else 0,
+                   int(cfg.use_pseudorange_rate), int(cfg.prr_clock_mean_rate), int(cfg.floor_elevation_scaling)],
+                  dtype=np.int64)
+    n_all = flt.n
+    buf0 = (np.empty(S, dtype=np.int8), np.empty(S), np.empty(S), np.empty(S, dtype=np.int8),
+            np.empty(S, dtype=bool), np.empty(K.N_STATS), np.zeros(5, dtype=np.int64), np.empty((n_all, n_all)),
+            np.empty(n_all), np.empty(4), np.empty(2))
+    fs = np.zeros(LK.N_FS)
+    iv = np.zeros(LK.N_IV, dtype=np.int64)
+    iv[LK.IV_GRAV_OK] = -1
+    prev = np.empty((2, 3))
+    nan = math.nan
+    sky_code = {None: -1, "none": 0, "few": 1, "ok": 2}
+    empty_i = np.zeros(0, dtype=np.int64)
+    j_reached = 0  # the node the prediction has reached
+    i = 0
+    while i < n_ev:
+        # ---- pack the filter's state (its arrays are updated in place)
+        fs[LK.FS_T] = flt.t
+        fs[LK.FS_TPREV] = nan if flt._t_prev_epoch is None else flt._t_prev_epoch
+        fs[LK.FS_RETIRE] = flt._next_retire
+        chp = flt._ch_prev
+        chp_ok = chp is not None and len(chp[0]) == S
+        fs[LK.FS_PT] = chp[3] if chp_ok else nan
+        fs[LK.FS_INTERVAL] = nan if flt.epoch_interval_s is None else flt.epoch_interval_s
+        cf[23] = flt._pr_infl
+        iv[LK.IV_MODE] = LK.IV_NONE if flt._mode_prev is None else flt._mode_prev
+        iv[LK.IV_SKY] = sky_code[flt._sky]
+        iv[LK.IV_NEP], iv[LK.IV_NHO] = cnt["ep"], cnt["ho"]
+        cache = flt._slot_ch_cache
+        flags = 0
+        flags |= LK.FL_CLOCK if flt.clock_initialized else 0
+        flags |= LK.FL_CHPREV if chp_ok else 0
+        flags |= LK.FL_CACHE if (cache is not None and len(cache[0]) == S) else 0
+        flags |= LK.FL_EXCL if (mon is not None and mon.any_excluded) else 0
+        flags |= LK.FL_REJ if flt._rejected_run else 0
+        flags |= LK.FL_MON if on else 0
+        flags |= LK.FL_GRID if tg is not None else 0
+        flags |= LK.FL_ALT if flt.altimeter is not None else 0
+        iv[LK.IV_FLAGS] = flags
+        prev[0], prev[1] = flt._prev
+        for name in ("pos_e", "vel_e", "C_e_b", "omega_ib_b", "ba", "bg"):
+            a = getattr(flt, name)
+            if not (a.flags.c_contiguous and a.flags.writeable and a.dtype == np.float64):
+                setattr(flt, name, np.array(a, dtype=float))
+        if not chp_ok:
+            chp = (np.full(S, -1, dtype=np.int64), np.zeros(S, dtype=bool), np.zeros(S, dtype=np.int64), nan)
+        cache_prn, cache_slot = (cache[0].astype(np.int64), cache[1]) if (flags & LK.FL_CACHE) else (empty_i,
+                                                                                                      empty_i)
+        g_pos, g_neg = (mon.g_pos, mon.g_neg) if mon is not None else (_NO_CUSUM, _NO_CUSUM)
+        iv[LK.IV_JPREV] = j_reached
+        code, i = LK.run_events(
+            i, events_a, ev_k, ev_a0, ev_a1, ev_h, nodes, imu_t, imu_dth, imu_dv, has_fill, gap,
+            (flt.pos_e, flt.vel_e, flt.C_e_b, flt.omega_ib_b), (flt.ba, flt.bg, flt._sc, flt.range_bias, prev),
+            flt.P, flt.dx, (flt.slot_prn.astype(np.int64), flt._slot_sigma2, flt._slot_seen, cache_prn, cache_slot),
+            (chp[0], chp[1], chp[2]), fs, iv, flt._g, flt._grad, flt._grad_at, flt._F0, flt._q, cf, ci, flt._cols,
+            flt._chi2, earth.OMEGA_IE_E, gn, al, terr, out_nav, out_ep, out_ho, (*buf0, g_pos, g_neg))
+        # ---- unpack
+        flt.t = float(fs[LK.FS_T])
+        flt._t_prev_epoch = None if math.isnan(fs[LK.FS_TPREV]) else float(fs[LK.FS_TPREV])
+        flt._next_retire = float(fs[LK.FS_RETIRE])
+        if chp_ok or not math.isnan(fs[LK.FS_PT]):
+            flt._ch_prev = (chp[0], chp[1], chp[2], float(fs[LK.FS_PT]))
+        flt._mode_prev = None if iv[LK.IV_MODE] == LK.IV_NONE else int(iv[LK.IV_MODE])
+        flt._prev = (prev[0].copy(), prev[1].copy())
+        cnt["ep"], cnt["ho"] = int(iv[LK.IV_NEP]), int(iv[LK.IV_NHO])
+        j_reached = int(iv[LK.IV_JPREV])
+        if code == LK.EXIT_DONE:
+            break
+        j = events[i]
+        if code == LK.EXIT_GRAVITY:
+            flt.feedback()
+            flt._gravity()
+            iv[LK.IV_GRAV_OK] = i
+            continue
+        if code == LK.EXIT_PRE:
+            correction_node(j)
+        else:  # EXIT_POST: the fused correction ran; finish it as MainFilter._node_fast does
+            k = int(iv[LK.IV_EXIT_K])
+            flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, st, info, P_cp, dx_cp, sc_cp, ex_f = buf0
+            tp = None if math.isnan(ex_f[0]) else float(ex_f[0])
+            cp = (P_cp.copy(), dx_cp.copy(), sc_cp.copy(), tp)
+            prn = gn[2][k]
+            slot_ch = cache_slot if flt.nb else np.full(S, -1, dtype=np.int64)
+            stats = flt._node_post(gnss, k, float(gn[0][k]), int(info[K.IN_STATUS]), float(ex_f[1]), tp, prn,
+                                   slot_ch, np.zeros(S, dtype=bool), flag_ch.copy(), z_ch.copy(), bz_ch.copy(),
+                                   slip_ch.copy(), st.copy(), info.copy(), chp[0], chp[1], chp[2])
+            finish_correction(j, cp, stats, ev_gnss.get(j, ()))
+        handover_node(j)
+        i += 1
 
 
 def handover_covariance_ksk(P, C_ksk_e) -> np.ndarray:
