@@ -505,6 +505,9 @@ def gnss_epoch_order(t) -> tuple[np.ndarray, list]:
     good = d[np.isfinite(d) & (d > 0.0)]
     if len(t) >= 3 and good.size:
         D = float(np.median(good))
+        if good.size == len(d) and np.all(np.abs(d - D) <= 0.5 * D):
+            # every tag finite and on the grid: nothing is dropped (the loops below would keep all)
+            return np.arange(len(t)), events
         for k in range(1, len(t) - 1):
             a, b, c = t[k - 1], t[k], t[k + 1]
             if not (np.isfinite(a) and np.isfinite(c)) or bad[k - 1]:

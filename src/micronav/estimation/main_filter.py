@@ -83,7 +83,13 @@ leave a non-finite state, and records everything it did in ``MainFilterResult.ev
 Speed: the per-epoch work (the rows of every measurement, the FDE, the sequential updates,
 the feedback) and the covariance propagation are numba kernels
 (:mod:`micronav.estimation._kernels`), each with a numpy reference twin that
-``MainFilterConfig(use_numba=False)`` runs and the tests compare against.
+``MainFilterConfig(use_numba=False)`` runs and the tests compare against. The loop over the
+nodes itself runs compiled too (:mod:`micronav.estimation._loop_kernel`): it hands a node back
+to the Python code of this module whenever the node needs it (an event to log, an FDE
+decision, a new satellite's slot, the clock's initialisation, a gravity refresh, an
+altimeter sample over a terrain that is not a :class:`~.terrain_grid.TerrainGrid`), and its
+results are bit-identical to the Python loop's (``fused_loop=False``;
+``tests/test_main_filter_fused.py``).
 """
 
 from __future__ import annotations
@@ -1379,9 +1385,9 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
             epoch_interval = float(np.median(gaps))
             for i in np.flatnonzero(gaps > 1.5 * epoch_interval):
                 log.add(t_ok[i + 1], "gnss_epoch_gap", f"{gaps[i]:.2f} s without receiver epochs (nominal {epoch_interval:.3g} s)")
-        for k, j in zip(order, _snap(t_nodes, t_ok)):
+        for k, j in zip(order.tolist(), _snap(t_nodes, t_ok).tolist()):
             if j >= 0:
-                ev_gnss.setdefault(int(j), []).append(int(k))
+                ev_gnss.setdefault(j, []).append(k)
     ev_alt: dict[int, list[int]] = {}
     if altimeter is not None:
         if isinstance(altimeter, tuple):
@@ -1393,13 +1399,16 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
         # a sample joins the correction of the next GNSS epoch within _MAX_TIME_OFFSET_S (the
         # m + 1 updates of spec 5; no extra covariance propagation), else its own node
         g_nodes = np.array(sorted(ev_gnss), dtype=int)
-        for i, j in enumerate(_snap(t_nodes, t_alt)):
-            if j < 0 or not np.isfinite(h_alt[i]):
-                continue
-            g = np.searchsorted(g_nodes, j)
-            if g < len(g_nodes) and t_nodes[g_nodes[g]] - t_alt[i] < _MAX_TIME_OFFSET_S - 1e-9:
-                j = g_nodes[g]
-            ev_alt.setdefault(int(j), []).append(i)
+        j_alt = _snap(t_nodes, t_alt)
+        ok = np.flatnonzero((j_alt >= 0) & np.isfinite(h_alt))
+        j_ok = j_alt[ok]
+        if len(g_nodes):
+            g = np.searchsorted(g_nodes, j_ok)
+            gc = np.minimum(g, len(g_nodes) - 1)
+            join = (g < len(g_nodes)) & (t_nodes[g_nodes[gc]] - t_alt[ok] < _MAX_TIME_OFFSET_S - 1e-9)
+            j_ok = np.where(join, g_nodes[gc], j_ok)
+        for i, j in zip(ok.tolist(), j_ok.tolist()):
+            ev_alt.setdefault(j, []).append(i)
     ev_hand: dict[int, int] = {}
     if handover_times is not None:
         for tau, j in zip(np.atleast_1d(handover_times), _snap(t_nodes, handover_times)):
