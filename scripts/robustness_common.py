@@ -30,6 +30,7 @@ from micronav.simulation import trajectory as traj_sim
 from micronav.simulation.gnss_errors import oscillator_preset
 from micronav.simulation.jamming import JammerConfig
 from micronav.simulation.terrain import FlatTerrain
+from micronav.estimation.terrain_grid import TerrainGrid
 
 L = mf.LAYOUT
 
@@ -127,7 +128,7 @@ def run(flight: Flight, cfg: mf.MainFilterConfig, gnss: GnssObservations | None 
     if handover_every_s:
         hand = np.arange(imu.t[0] + handover_every_s, imu.t[-1] - 1e-6, handover_every_s)
     return mf.run_main_filter(imu, flight.gnss if gnss is None else gnss, flight.alt, flight.nav0, flight.P0, cfg,
-                              handover_times=hand, terrain=flight.terrain.height)
+                              handover_times=hand, terrain=TerrainGrid.constant(flight.terrain.height_m))
 
 
 def nees(flight: Flight, res: mf.MainFilterResult) -> dict:
