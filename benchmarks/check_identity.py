@@ -28,7 +28,8 @@ import dataclasses, sys
 import numpy as np
 from micronav import pipeline, scenario
 scn = scenario.load(sys.argv[2], sys.argv[3:])
-res = pipeline.execute(scn)
+import inspect
+res = pipeline.execute(scn, keep_solutions=True) if "keep_solutions" in inspect.signature(pipeline.execute).parameters else pipeline.execute(scn)
 out = {}
 def put(prefix, obj):
     if obj is None:

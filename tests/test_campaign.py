@@ -18,9 +18,13 @@ from micronav.campaign.progress import Progress
 from micronav.campaign.store import CampaignError
 from micronav.scenario import ScenarioError
 
-#: A small flight: 2 sessions of 11 s, about 0.4 s a run.
+#: A small flight: 2 sessions of 11 s, about 0.05 s a run.
 SMALL = ["sessions.max_sessions=2", "flight.duration_s=40", "flight.leg_s=30"]
 RUNS = 4
+#: paper-fig6 as it is (700 s, 40 sessions): about 0.7 s a run, so that a kill after the
+#: first stored run lands while runs remain (the small runs all end within ~0.2 s)
+SLOW: list[str] = []
+SLOW_RUNS = 6
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -36,15 +40,23 @@ def reference(tmp_path_factory):
     return d
 
 
+@pytest.fixture(scope="module")
+def slow_reference(tmp_path_factory):
+    """The uninterrupted campaign of the SLOW runs, in this process (workers=1)."""
+    d = tmp_path_factory.mktemp("ref_slow") / "mc"
+    campaign.run_campaign(campaign.resolve_scenario("paper-fig6", SLOW), d, SLOW_RUNS, workers=1, progress=False)
+    return d
+
+
 def _cli(*args, **kw):
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
     return subprocess.Popen([sys.executable, "-m", "micronav.cli_campaign", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, **kw)
 
 
-def _mc_args(out, workers=1):
-    args = ["mc", "paper-fig6", "--runs", str(RUNS), "--out", str(out), "--workers", str(workers)]
-    for s in SMALL:
+def _mc_args(out, workers=1, sets=SMALL, runs=RUNS):
+    args = ["mc", "paper-fig6", "--runs", str(runs), "--out", str(out), "--workers", str(workers)]
+    for s in sets:
         args += ["--set", s]
     return args
 
@@ -148,37 +160,40 @@ def test_store_killed_while_being_created_is_resumed(tmp_path):
     assert sorted(p.name for p in d.iterdir()) == [".lock", "campaign.json", "runs", "scenario.toml"]
 
 
-def test_kill_9_then_resume_gives_the_same_campaign(reference, tmp_path):
+def test_kill_9_then_resume_gives_the_same_campaign(slow_reference, tmp_path):
+    """kill -9 of the parent (its pool workers die with it) as soon as the first run is
+    stored, while the others still run (runs of ~0.7 s: the kill lands within ~0.05 s);
+    the same command finishes the campaign, equal to the uninterrupted one."""
     out = tmp_path / "killed"
-    proc = _cli(*_mc_args(out, workers=2))
+    args = _mc_args(out, workers=2, sets=SLOW, runs=SLOW_RUNS)
+    proc = _cli(*args)
     _wait_for_run_file(out, proc)
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate()
     done = len(list((out / "runs").glob("run-*.nc")))
-    assert 1 <= done <= RUNS
-    proc = _cli(*_mc_args(out, workers=2))
+    assert 1 <= done < SLOW_RUNS, done  # killed mid-campaign
+    proc = _cli(*args)
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
-    if done < RUNS:  # the runs are fast: the kill may come after the last one was stored
-        assert f"{RUNS - done} run(s) to do ({done} already stored)" in stderr
+    assert f"{SLOW_RUNS - done} run(s) to do ({done} already stored)" in stderr
     assert "apc_position" in stdout and "NEES" in stdout
     assert not [p for p in (out / "runs").iterdir() if not p.name.endswith(".nc")]  # no temporary file left
-    with campaign.open_campaign(reference) as a, campaign.open_campaign(out) as b:
+    with campaign.open_campaign(slow_reference) as a, campaign.open_campaign(out) as b:
+        assert a.sizes["run"] == b.sizes["run"] == SLOW_RUNS
         assert campaign.runs_equal(a, b)
 
 
-def test_ctrl_c_stops_cleanly_and_leaves_a_resumable_store(reference, tmp_path):
+def test_ctrl_c_stops_cleanly_and_leaves_a_resumable_store(slow_reference, tmp_path):
     out = tmp_path / "sigint"
-    proc = _cli(*_mc_args(out, workers=1))
+    proc = _cli(*_mc_args(out, workers=1, sets=SLOW, runs=SLOW_RUNS))
     _wait_for_run_file(out, proc)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGINT)  # during the second run (~0.7 s)
     stdout, stderr = proc.communicate(timeout=60)
-    if proc.returncode == 0:  # finished before the signal arrived: nothing to check
-        pytest.skip("the campaign ended before Ctrl-C")
     assert proc.returncode == 130, stderr
     assert "run the same command again to finish" in stderr and "Traceback" not in stderr
-    campaign.run_campaign(_scn(), out, RUNS, workers=1, progress=False)
-    with campaign.open_campaign(reference) as a, campaign.open_campaign(out) as b:
+    assert 1 <= len(list((out / "runs").glob("run-*.nc"))) < SLOW_RUNS
+    campaign.run_campaign(campaign.resolve_scenario("paper-fig6", SLOW), out, SLOW_RUNS, workers=1, progress=False)
+    with campaign.open_campaign(slow_reference) as a, campaign.open_campaign(out) as b:
         assert campaign.runs_equal(a, b)
 
 
@@ -294,7 +309,7 @@ def test_predicted_covariance_against_the_filter_covariance():
     from micronav import pipeline
 
     scn = campaign.resolve_scenario("paper-fig6", SMALL + ["sessions.max_sessions=1"])
-    rec = pipeline.execute(scn, 0).records[0]
+    rec = pipeline.execute(scn, 0, keep_solutions=True).records[0]
     sol = rec.solution
     t_nodes, idx, cov = stats.apc_error_covariance(sol, np.zeros(3))
     P = sol.covariance(posterior=True)

@@ -25,6 +25,7 @@ from micronav.estimation.integrity import FdeConfig
 from micronav.gnss.constellation import NominalConstellation
 from micronav.gnss.models import elevation_azimuth
 
+from _nees import NEES_DOF, handover_errors, handover_nees
 from test_main_filter import (  # the synthetic truth of the core filter's tests
     LEVER_ALT,
     LEVER_GNSS,
@@ -119,24 +120,8 @@ def _mc_run(seed, base, jam=False, cfg=CFG):
     res = mf.run_main_filter(imu, obs, alt, nav0, P0_NAV, cfg, handover_times=hand,
                              terrain=lambda lat, lon: 120.0, clock=clock0)
     k = idx[::10]
-    err = np.empty((len(hand), L.n))
-    err[:, L.pos] = res.handover_pos_e - pos[k]
-    err[:, L.vel] = res.handover_vel_e - vel[k]
-    err[:, L.att] = rotations.small_angle_error(res.handover_C_e_b, np.broadcast_to(C, (len(k), 3, 3)))
-    err[:, L.ba] = res.handover_accel_bias_b - ba[k]
-    err[:, L.bg] = res.handover_gyro_bias_b - bg[k]
-    err[:, L.clock_bias] = (res.handover_clock[:, 0] - clk_b[::10])[:, None]
-    err[:, L.clock_drift] = (res.handover_clock[:, 1] - clk_d[::10])[:, None]
-    err[:, L.clock_bias_prev] = (res.handover_clock[:, 2] - clk_b[::10])[:, None]
-    err[:, L.alt_bias] = (res.handover_alt_bias_m - alt_b[::10])[:, None]
-    keep = np.setdiff1d(np.arange(L.n), np.arange(L.n)[L.clock_bias_prev])
-    nees = np.empty(len(hand))
-    for i in range(len(hand)):
-        P = res.handover_P[i][np.ix_(keep, keep)]
-        s = np.sqrt(np.diag(P))
-        e = err[i, keep] / s
-        nees[i] = e @ np.linalg.solve(P / np.outer(s, s), e)
-    return res, err, nees
+    err = handover_errors(res, pos[k], vel[k], C, ba[k], bg[k], clk_b[::10], clk_d[::10], alt_b[::10])
+    return res, err, handover_nees(res, err)
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +145,7 @@ def test_nees_within_chi_square_bounds_with_range_bias_states(monte_carlo, condi
     runs = monte_carlo[condition]
     nees = np.array([r[2] for r in runs])
     mean = nees.mean(axis=0)
-    dof = L.n - 1
+    dof = NEES_DOF
     lo, hi = chi2.ppf([0.025, 0.975], len(runs) * dof) / len(runs)
     inside = (mean >= lo) & (mean <= hi)
     assert inside[1:].mean() >= 0.5, (mean.min(), mean.max(), inside.mean())

@@ -27,6 +27,8 @@ from micronav.estimation.measurements.altimeter import AltimeterContext, Altimet
 from micronav.estimation.measurements.pseudorange import ChannelContext, PseudorangeModel
 from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
 
+from _nees import NEES_DOF, handover_errors, handover_nees
+
 L = mf.LAYOUT
 LEVER_GNSS = np.array([0.8, 1.4, -0.3])
 LEVER_ALT = np.array([0.5, -1.0, 0.2])
@@ -331,28 +333,8 @@ def _mc_run(seed, base, cfg=MC_CFG, gap=None, duration=None):
     res = mf.run_main_filter(imu, obs, alt, nav0, P0_NAV, cfg, handover_times=hand,
                              terrain=lambda lat, lon: 120.0, clock=clock0)
     k = idx[::10]
-    err = np.empty((len(hand), L.n))
-    err[:, L.pos] = res.handover_pos_e - pos[k]
-    err[:, L.vel] = res.handover_vel_e - vel[k]
-    err[:, L.att] = rotations.small_angle_error(res.handover_C_e_b, np.broadcast_to(C, (len(k), 3, 3)))
-    err[:, L.ba] = res.handover_accel_bias_b - ba[k]
-    err[:, L.bg] = res.handover_gyro_bias_b - bg[k]
-    err[:, L.clock_bias] = (res.handover_clock[:, 0] - clk_b[::10])[:, None]
-    err[:, L.clock_drift] = (res.handover_clock[:, 1] - clk_d[::10])[:, None]
-    err[:, L.clock_bias_prev] = (res.handover_clock[:, 2] - clk_b[::10])[:, None]
-    err[:, L.alt_bias] = (res.handover_alt_bias_m - alt_b[::10])[:, None]
-    # at a GNSS epoch the delayed clock state is a copy of the clock bias: leave it out
-    keep = np.setdiff1d(np.arange(L.n), np.arange(L.n)[L.clock_bias_prev])
-    nees = np.empty(len(hand))
-    for i in range(len(hand)):
-        P = res.handover_P[i][np.ix_(keep, keep)]
-        s = np.sqrt(np.diag(P))
-        e = err[i, keep] / s
-        nees[i] = e @ np.linalg.solve(P / np.outer(s, s), e)  # scaled: the states span 14 decades
-    return res, err, nees
-
-
-NEES_DOF = L.n - 1
+    err = handover_errors(res, pos[k], vel[k], C, ba[k], bg[k], clk_b[::10], clk_d[::10], alt_b[::10])
+    return res, err, handover_nees(res, err)
 
 
 @pytest.fixture(scope="module")

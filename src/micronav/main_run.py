@@ -8,6 +8,8 @@ the estimation side sees nothing but them.
 
 from __future__ import annotations
 
+import dataclasses
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +20,7 @@ from micronav.core.rotations import rotvec_to_dcm, small_angle_error
 from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import DEG
 from micronav.estimation import strapdown
+from micronav.estimation.terrain_grid import TerrainGrid
 from micronav.estimation.main_filter import (
     LAYOUT as MF,
     MainFilterConfig,
@@ -39,7 +42,12 @@ from micronav.simulation.terrain import FlatTerrain
 class MainRun:
     """The main algorithm's run: its measurements, its result, and its errors against the
     truth at the filter nodes (``err_pos_n``, ``err_vel_n`` (K, 3) in the local normal frame,
-    m and m/s; ``err_att_n`` (K, 3) rad) and its own 1-sigma at the GNSS epochs in ECEF."""
+    m and m/s; ``err_att_n`` (K, 3) rad) and its own 1-sigma at the GNSS epochs in ECEF.
+
+    ``gnss_mode`` (M,) the receiver mode of every epoch (``gnss.mode``, kept when a result
+    drops the observations); ``truth_samples`` the truth at the session starts and at the
+    GNSS epochs: what :func:`summary` and :func:`write_outputs` read of it, so that a result
+    need not keep the whole truth."""
 
     gnss: GnssObservations | None
     filter: MainFilterResult
@@ -47,10 +55,34 @@ class MainRun:
     err_pos_n: np.ndarray
     err_vel_n: np.ndarray
     err_att_n: np.ndarray
+    gnss_mode: np.ndarray | None = None
+    truth_samples: object | None = None
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+def _release_freed_memory() -> None:
+    """Return the heap's free pages to the OS (glibc ``malloc_trim``; a no-op elsewhere).
+    The GNSS simulation frees ~340 MiB of temporaries per flight hour; left in the heap they
+    stay resident and the main filter's arrays are placed above them (the 1 h run's peak
+    RSS is ~50 MiB lower with the trim)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc
+        pass
+
+
+def _attitude_at(truth, k) -> np.ndarray:
+    """``truth.C_e_b[k]`` (the same values) formed for the samples ``k`` only: the property
+    forms the attitude of every sample (720 001 a flight hour at 200 Hz). The attitude reads
+    ``lat``, ``lon`` and ``C_n_b`` alone, so only they are indexed."""
+    return dataclasses.replace(truth, lat=truth.lat[k], lon=truth.lon[k], C_n_b=truth.C_n_b[k]).C_e_b
 
 
 def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec, sessions, run: int = 0) -> MainRun:
@@ -69,6 +101,8 @@ def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec,
                            antijam_gain_db=scn.jammer.antijam_gain_db)
     obs = gnss_sim.simulate_gnss(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s), constellation, rcfg,
                                  _rng(scn.seed, run, 10), jam)
+    del ant_pos_e, ant_vel_e  # 17 MiB each per flight hour, not needed by the filter
+    _release_freed_memory()
     alt = None
     if scn.altimeter.enabled:
         a = scn.altimeter
@@ -82,7 +116,7 @@ def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec,
     dpos_e = C_e_n0 @ rng0.normal(0.0, m.initial_position_sigma_m, 3)
     dvel_e = C_e_n0 @ rng0.normal(0.0, m.initial_velocity_sigma_mps, 3)
     phi_e = C_e_n0 @ rng0.normal(0.0, m.alignment_sigma_deg * DEG, 3)
-    C_e_b0 = truth.C_e_b[0]
+    C_e_b0 = traj_sim.trajectory_at(truth, 0).C_e_b
     nav0 = strapdown.NavState(truth.pos_e[0] + dpos_e, truth.vel_e[0] + dvel_e, rotvec_to_dcm(-phi_e) @ C_e_b0)
     P0 = np.zeros((9, 9))
     P0[0:3, 0:3] = np.eye(3) * m.initial_position_sigma_m**2
@@ -94,14 +128,19 @@ def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec,
         gate_sigma=m.gate_sigma, elevation_mask_rad=g.mask_deg * DEG,
     )
     result = run_main_filter(measured, obs, alt, nav0, initial_covariance(cfg, P0), cfg,
-                             handover_times=[s.t0 for s in sessions], terrain=terrain.height)
+                             handover_times=[s.t0 for s in sessions],
+                             terrain=TerrainGrid.constant(scn.altimeter.terrain_height_m))
     # --- errors against the truth at the filter nodes
     k = np.searchsorted(truth.t, result.t - 1e-9)
     C_n_e = earth.C_n_e(truth.lat[k], truth.lon[k])
     err_pos = np.einsum("kij,kj->ki", C_n_e, result.pos_e - truth.pos_e[k])
     err_vel = np.einsum("kij,kj->ki", C_n_e, result.vel_e - truth.vel_e[k])
-    err_att = np.einsum("kij,kj->ki", C_n_e, small_angle_error(result.C_e_b, truth.C_e_b[k]))
-    return MainRun(obs, result, result.t, err_pos, err_vel, err_att)
+    err_att = np.einsum("kij,kj->ki", C_n_e, small_angle_error(result.C_e_b, _attitude_at(truth, k)))
+    del C_n_e, k
+    # the truth samples the summary and the plot read (handover times, GNSS epochs)
+    kk = np.unique(np.searchsorted(truth.t, np.r_[result.handover_t, result.epoch_t] - 1e-9))
+    samples = traj_sim.trajectory_at(truth, np.minimum(kk, len(truth.t) - 1))
+    return MainRun(obs, result, result.t, err_pos, err_vel, err_att, None if obs is None else obs.mode, samples)
 
 
 def handovers(main: MainRun, lever_imu_b) -> list:
@@ -109,14 +148,16 @@ def handovers(main: MainRun, lever_imu_b) -> list:
     return [micronav_handover(main.filter, i, lever_imu_b) for i in range(len(main.filter.handover_t))]
 
 
-def handover_accuracy(main: MainRun, truth) -> dict:
+def handover_accuracy(main: MainRun, truth=None) -> dict:
     """Velocity and attitude errors of the main filter at the session starts (the paper
-    needs velocity <= 0.0016 m/s at t0, spec 6): RMS and max over sessions, per normal axis."""
+    needs velocity <= 0.0016 m/s at t0, spec 6): RMS and max over sessions, per normal axis.
+    ``truth``: the whole truth or None (``main.truth_samples``; the same values)."""
     r = main.filter
+    truth = main.truth_samples if truth is None else truth
     k = np.searchsorted(truth.t, r.handover_t - 1e-9)
     C_n_e = earth.C_n_e(truth.lat[k], truth.lon[k])
     dv = np.einsum("kij,kj->ki", C_n_e, r.handover_vel_e - truth.vel_e[k])
-    dphi = np.einsum("kij,kj->ki", C_n_e, small_angle_error(r.handover_C_e_b, truth.C_e_b[k]))
+    dphi = np.einsum("kij,kj->ki", C_n_e, small_angle_error(r.handover_C_e_b, _attitude_at(truth, k)))
     sig_v = np.sqrt(np.einsum("kii->ki", r.handover_P[:, MF.vel, MF.vel]))
     return {
         "velocity_rms_mps": np.sqrt(np.mean(dv**2, axis=0)).tolist(),
@@ -127,8 +168,9 @@ def handover_accuracy(main: MainRun, truth) -> dict:
     }
 
 
-def summary(main: MainRun, truth) -> dict:
-    """Whole-flight figures of the main filter for summary.json."""
+def summary(main: MainRun, truth=None) -> dict:
+    """Whole-flight figures of the main filter for summary.json (``truth`` as in
+    :func:`handover_accuracy`)."""
     r = main.filter
     out = {
         "duration_s": float(r.t[-1] - r.t[0]),
@@ -141,20 +183,23 @@ def summary(main: MainRun, truth) -> dict:
         "events": r.events.kinds(),
         "at_session_starts": handover_accuracy(main, truth),
     }
-    if main.gnss is not None:
-        modes, counts = np.unique(main.gnss.mode, return_counts=True)
+    mode = main.gnss.mode if main.gnss is not None else main.gnss_mode
+    if mode is not None:
+        modes, counts = np.unique(mode, return_counts=True)
         out["gnss_epochs_per_mode"] = {str(int(m)): int(c) for m, c in zip(modes, counts)}
     return out
 
 
 def write_outputs(main: MainRun, truth, out_dir) -> None:
-    """main_filter.png: errors (north, up, east) over the flight with the filter's 1-sigma."""
+    """main_filter.png: errors (north, up, east) over the flight with the filter's 1-sigma
+    (``truth`` as in :func:`handover_accuracy`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     r = main.filter
+    truth = main.truth_samples if truth is None else truth
     k = np.searchsorted(r.t, r.epoch_t - 1e-9)
     kt = np.searchsorted(truth.t, r.epoch_t - 1e-9)
     C_n_e = earth.C_n_e(truth.lat[kt], truth.lon[kt])

@@ -5,10 +5,12 @@ estimation sides; they never import each other.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +24,7 @@ from micronav.core.types import ImuSamples
 from micronav.core.units import DEG, DEG_PER_H, G0
 from micronav.estimation.layout import MICRONAV15 as L
 from micronav.estimation.micronav import Handover, MicronavConfig, SessionSolution, run_session
+from micronav.estimation.strapdown import EarthFixedFrame
 from micronav.evaluation import metrics, plots
 from micronav.simulation import imu as imu_sim
 from micronav.simulation import radar as radar_sim
@@ -32,15 +35,50 @@ DEFAULT_SCENARIO = "paper-1h"
 
 
 @dataclass(frozen=True)
+class SessionOutput:
+    """What a run keeps of a session's :class:`SessionSolution` unless asked for the whole
+    solution (:func:`execute` ``keep_solutions``): the KSK and the corrected APC trajectory,
+    the input of a SAR motion-compensation step and of sessions.nc. The fields carry the
+    names they have in :class:`SessionSolution`, so code that reads only them takes either.
+    """
+
+    t: np.ndarray
+    frame: EarthFixedFrame
+    pos_apc_ksk_corr: np.ndarray
+    vel_apc_ksk_corr: np.ndarray
+
+    @classmethod
+    def of(cls, sol: SessionSolution) -> "SessionOutput":
+        # sol.t is a view of the flight's time axis: a copy does not keep that alive
+        return cls(sol.t.copy(), sol.frame, sol.pos_apc_ksk_corr, sol.vel_apc_ksk_corr)
+
+
+@dataclass(frozen=True)
 class SessionRecord:
+    """One session of a run: ``solution`` the full :class:`SessionSolution` (strapdown
+    solution, error-model Phi and Qd, dX, corrected attitude, raw and corrected APC; what a
+    smoother needs) or, by default in :func:`execute`, its :class:`SessionOutput`;
+    ``errors`` against the truth; ``true_pos_apc_e`` (N+1, 3) the true APC in ECEF;
+    ``extra`` what :func:`execute`'s ``extract`` made of the full record (None without)."""
+
     session: sess_sim.Session
-    solution: SessionSolution
+    solution: SessionSolution | SessionOutput
     errors: metrics.SessionErrors
     true_pos_apc_e: np.ndarray
+    extra: object = None
+
+    def light(self, extra: object = None) -> "SessionRecord":
+        """The record with the solution reduced to its :class:`SessionOutput`."""
+        sol = self.solution if isinstance(self.solution, SessionOutput) else SessionOutput.of(self.solution)
+        return dataclasses.replace(self, solution=sol, extra=extra)
 
 
 @dataclass(frozen=True)
 class RunResult:
+    """One run of a scenario. ``main``: the main algorithm's run when it ran (by default
+    without its GNSS observations, see :func:`execute`); ``truth``: the true trajectory,
+    kept with ``keep_solutions`` only (the outputs need none of it)."""
+
     scenario: scn_mod.Scenario
     records: list[SessionRecord]
     requirements: list[dict]
@@ -57,8 +95,6 @@ def _rng(seed: int, *key: int) -> np.random.Generator:
 def build_imu_spec(cfg: scn_mod.ImuConfig):
     spec = spec_from_engineering(dict(cfg.overrides), base=cfg.preset) if cfg.overrides else imu_preset(cfg.preset)
     if cfg.rate_hz != spec.rate_hz:
-        import dataclasses
-
         spec = dataclasses.replace(spec, rate_hz=cfg.rate_hz)
     return spec
 
@@ -146,14 +182,28 @@ def make_handover(scn: scn_mod.Scenario, truth, ideal: ImuSamples, measured: Imu
     )
 
 
+def session_config(scn: scn_mod.Scenario, spec) -> MicronavConfig:
+    """The micronavigation configuration of every session of a run: the IMU's noise model
+    (``spec``) and the scenario's correction and radar settings."""
+    noise = imu_noise_model(spec)
+    # the bias instability (Gauss-Markov, tau >> 11 s) enters the session model as a random walk
+    bias_rw = (float(np.sqrt(noise.accel_gm_psd)), float(np.sqrt(noise.gyro_gm_psd)))
+    return MicronavConfig(vrw=noise.accel_vrw, arw=noise.gyro_arw, bias_rw=bias_rw, node_step=scn.correction.node_step,
+                          inflation=scn.correction.inflation, attitude_coupling=scn.radar.attitude_coupling)
+
+
 def run_one_session(scn, truth, ideal, measured, spec, antenna, session, run: int = 0,
-                    handover: Handover | None = None) -> SessionRecord:
+                    handover: Handover | None = None, config: MicronavConfig | None = None) -> SessionRecord:
     """Micronavigation + radar correction of one session, and its errors (Monte Carlo run
-    ``run``). ``handover``: the main filter's (default: drawn per the scenario)."""
+    ``run``); the record holds the full solution. ``handover``: the main filter's (default:
+    drawn per the scenario, which needs ``ideal``; otherwise ``ideal`` may be None);
+    ``config``: :func:`session_config` (formed here when not given)."""
     g = scn.geometry
     k0, k1 = session.k0, session.k1
     if handover is None:
         handover = make_handover(scn, truth, ideal, measured, k0, _rng(scn.seed, run, 1, session.index))
+    if config is None:
+        config = session_config(scn, spec)
     imu = measured.slice(k0, k1)
     t = truth.t[k0 : k1 + 1]
     lever_apc = antenna.a(t)
@@ -165,13 +215,8 @@ def run_one_session(scn, truth, ideal, measured, spec, antenna, session, run: in
         rng_r = _rng(scn.seed, run, 2, session.index)
         radar = [radar_sim.radar_los_observation(t[-1], true_pos_apc[-1], true_vel_apc[-1], true_k.C_e_b[-1],
                                                  session.scene_e, scn.radar.sigma_mps, rng_r)]
-    noise = imu_noise_model(spec)
-    # the bias instability (Gauss-Markov, tau >> 11 s) enters the session model as a random walk
-    bias_rw = (float(np.sqrt(noise.accel_gm_psd)), float(np.sqrt(noise.gyro_gm_psd)))
-    cfg = MicronavConfig(vrw=noise.accel_vrw, arw=noise.gyro_arw, bias_rw=bias_rw, node_step=scn.correction.node_step,
-                         inflation=scn.correction.inflation, attitude_coupling=scn.radar.attitude_coupling)
     prev = (measured.dtheta_b[k0 - 1], measured.dvel_b[k0 - 1]) if k0 > 0 else None
-    sol = run_session(handover, imu, g.imu_lever_m, lever_apc, lever_apc_rate, cfg, radar, prev)
+    sol = run_session(handover, imu, g.imu_lever_m, lever_apc, lever_apc_rate, config, radar, prev)
     err = metrics.session_errors(t, sol.frame.C_f_e, sol.pos_apc_ksk_corr, sol.vel_apc_ksk_corr, sol.C_ksk_b_corr,
                                  true_pos_apc, true_vel_apc, true_k.C_e_b, session.scene_e)
     return SessionRecord(session, sol, err, true_pos_apc)
@@ -199,27 +244,48 @@ def _progress(enabled: bool, done: int, total: int, t_start: float):
         print(line, file=sys.stderr, flush=True)
 
 
-def execute(scn: scn_mod.Scenario, run: int = 0, progress: bool = False) -> RunResult:
+def execute(scn: scn_mod.Scenario, run: int = 0, progress: bool = False, keep_solutions: bool = False,
+            extract: Callable[[SessionRecord], object] | None = None) -> RunResult:
     """One run of a scenario (no files): every random draw comes from streams keyed by
     (seed, run, purpose, session), so a run's result does not depend on which worker or in
-    which order runs are executed."""
+    which order runs are executed.
+
+    What the result keeps (the values are the same either way):
+
+    * ``keep_solutions=False`` (default): per session a light record, the errors, the true
+      APC and the :class:`SessionOutput` (KSK, corrected APC trajectory), about 0.4 MiB for
+      an 11 s session; the main run without its GNSS observations; no truth. Everything the
+      outputs (:func:`write_outputs`) need; memory ~100 MiB per flight hour for the records.
+    * ``keep_solutions=True``: the full :class:`SessionSolution` of every session (~1.5 MiB
+      each: what a smoother needs), the main run's GNSS observations and the truth.
+
+    ``extract``: a function of each session's full record (solution included), called as
+    the session ends; its value is kept as ``record.extra`` (a campaign takes what it stores
+    this way without keeping the solutions)."""
     plan, truth, ideal, measured, spec, antenna, sessions = simulate_flight(scn, run)
     main = None
     hand = [None] * len(sessions)
     if scn.handover.source == "main_filter":
         from micronav import main_run
 
+        ideal = None  # the sessions take the main filter's handover: the ideal increments are not needed
         if progress:
             print(f"main filter over {truth.t[-1] - truth.t[0]:.0f} s of flight ...", file=sys.stderr, flush=True)
         main = main_run.run_main_algorithm(scn, truth, measured, spec, sessions, run)
         hand = main_run.handovers(main, np.array(scn.geometry.imu_lever_m))
+        if not keep_solutions:
+            main = dataclasses.replace(main, gnss=None)  # 63 MiB per flight hour; main.gnss_mode stays
+    config = session_config(scn, spec)
     records = []
     t_start = time.monotonic()
     for i, s in enumerate(sessions):
-        records.append(run_one_session(scn, truth, ideal, measured, spec, antenna, s, run, hand[i]))
+        rec = run_one_session(scn, truth, ideal, measured, spec, antenna, s, run, hand[i], config)
+        extra = extract(rec) if extract is not None else None
+        records.append(dataclasses.replace(rec, extra=extra) if keep_solutions else rec.light(extra))
+        del rec
         _progress(progress, i + 1, len(sessions), t_start)
     reqs = metrics.requirement_table([r.errors for r in records])
-    return RunResult(scn, records, reqs, metrics.format_table(reqs), main, truth)
+    return RunResult(scn, records, reqs, metrics.format_table(reqs), main, truth if keep_solutions else None)
 
 
 def run_scenario(scn: scn_mod.Scenario, out: Path | None, force: bool = False, progress: bool = True) -> RunResult:

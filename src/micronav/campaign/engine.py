@@ -101,32 +101,73 @@ def resolve_scenario(source: str | Path, sets: Iterable[str] = (), seed: int | N
 # ----------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class SessionStore:
+    """What a campaign stores of a session's solution (its errors aside): the filter's
+    predicted APC covariance at the error-model nodes (:func:`stats.apc_error_covariance`:
+    ``node_t``, ``node_index``, ``cov`` (K, 6, 6)), the posterior 15-state covariance at T
+    ``P_T`` and the radar's squared standardized innovation ``nis`` (NaN without one)."""
+
+    node_t: np.ndarray
+    node_index: np.ndarray
+    cov: np.ndarray
+    P_T: np.ndarray
+    nis: float
+
+
+def session_store(scn: scn_mod.Scenario):
+    """The function of a full :class:`micronav.pipeline.SessionRecord` that makes its
+    :class:`SessionStore` (``pipeline.execute(..., extract=session_store(scn))``), so that a
+    run keeps no session solution."""
+    from micronav.simulation.sessions import AntennaMotion
+
+    g = scn.geometry
+    antenna = AntennaMotion(np.array(g.apc_lever_m), np.array(g.scan_amplitude_m), g.scan_frequency_hz)
+    lever_imu = np.array(g.imu_lever_m)
+
+    def make(rec) -> SessionStore:
+        sol = rec.solution
+        t = sol.t
+        tn, idx, cov = st.apc_error_covariance(sol, antenna.a(t) - lever_imu, antenna.a_dot(t))
+        nis = float(sol.rls.innovations[0] ** 2) if sol.rls is not None and len(sol.rls.innovations) else np.nan
+        return SessionStore(tn, idx, cov, sol.covariance(posterior=True)[-1], nis)
+
+    return make
+
+
 def run_dataset(result, run: int) -> xr.Dataset:
     """The stored form of one run (:class:`micronav.pipeline.RunResult`): dims ``run`` (1),
     ``session``, ``time``, ``axis``, ``node``, ``err6``, ``state``; SI units and frames in
-    the attributes (docs/campaigns.md)."""
-    from micronav.simulation.sessions import AntennaMotion
+    the attributes (docs/campaigns.md). Each record's :class:`SessionStore` is its ``extra``
+    (``execute(..., extract=session_store(scn))``) or is made from its full solution
+    (``execute(..., keep_solutions=True)``)."""
+    from micronav.estimation.micronav import SessionSolution
 
     scn = result.scenario
     recs = result.records
     n = min(len(r.errors.t) for r in recs)
-    g = scn.geometry
-    antenna = AntennaMotion(np.array(g.apc_lever_m), np.array(g.scan_amplitude_m), g.scan_frequency_hz)
-    lever_imu = np.array(g.imu_lever_m)
-    covs, nodes_t, err_nodes = [], None, []
+    make = None
+    stored = []
     for r in recs:
-        t = r.solution.t
-        tn, idx, cov = st.apc_error_covariance(r.solution, antenna.a(t) - lever_imu, antenna.a_dot(t))
+        if isinstance(r.extra, SessionStore):
+            stored.append(r.extra)
+            continue
+        if not isinstance(r.solution, SessionSolution):
+            raise ValueError("run_dataset needs each session's SessionStore or full solution: run "
+                             "pipeline.execute(scn, run, extract=session_store(scn)) or keep_solutions=True")
+        make = make or session_store(scn)
+        stored.append(make(r))
+    covs, nodes_t, err_nodes = [], None, []
+    for r, x in zip(recs, stored):
         e6 = np.concatenate([r.errors.apc_pos_ksk, r.errors.vel_ksk], axis=1)
-        covs.append(cov)
-        err_nodes.append(e6[idx])
-        nodes_t = tn if nodes_t is None else nodes_t
+        covs.append(x.cov)
+        err_nodes.append(e6[x.node_index])
+        nodes_t = x.node_t if nodes_t is None else nodes_t
     K = min(len(c) for c in covs)
     cov = np.stack([c[:K] for c in covs])  # (S, K, 6, 6)
     e_nodes = np.stack([e[:K] for e in err_nodes])  # (S, K, 6)
-    P_T = np.stack([r.solution.covariance(posterior=True)[-1] for r in recs])
-    nis = np.array([float(r.solution.rls.innovations[0] ** 2) if r.solution.rls is not None
-                    and len(r.solution.rls.innovations) else np.nan for r in recs])
+    P_T = np.stack([x.P_T for x in stored])
+    nis = np.array([x.nis for x in stored])
     names = [m[0] for m in metrics.REQUIREMENTS]
     worst = np.array([[r.errors.worst()[m] for m in names] for r in recs])
     stack = lambda f: np.stack([f(r)[:n] for r in recs])[None]  # noqa: E731
@@ -197,7 +238,7 @@ def compute_run(config: dict, run: int, tag=None):
     from micronav import pipeline
 
     scn = scn_mod.Scenario.model_validate(config)
-    result = pipeline.execute(scn, run, progress=False)
+    result = pipeline.execute(scn, run, progress=False, extract=session_store(scn))
     return tag, run, run_dataset(result, run)
 
 
