@@ -308,11 +308,18 @@ def bench_montecarlo(args) -> dict:
     return {"runs": runs, "workers": workers, "wall_s": wall}
 
 
+def bench_gnss(args) -> dict:
+    import bench_gnss  # benchmarks/ is on sys.path when run_all.py runs as a script
+
+    return bench_gnss.bench(args.durations, args.repeats)
+
+
 SECTIONS = {
     "strapdown": bench_strapdown,
     "stages": bench_stages,
     "session": bench_session,
     "main_filter": bench_main_filter,
+    "gnss": bench_gnss,
     "pipeline": bench_pipeline,
     "montecarlo": bench_montecarlo,
 }

@@ -297,3 +297,113 @@ def test_config_validation():
         ge.OscillatorConfig(-1.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="unknown oscillator preset"):
         ge.oscillator_preset("rubidium-ish")
+
+
+# ------------------------------------------------------------------ the blocked simulation
+def _all_arrays(sim):
+    import dataclasses
+
+    out = {}
+    for pre, part in (("obs", sim.obs), ("truth", sim.truth), ("l2", sim.l2)):
+        if part is not None:
+            out.update({f"{pre}.{f.name}": np.asarray(getattr(part, f.name)) for f in dataclasses.fields(part)})
+    return out
+
+
+def _assert_same_arrays(a, b):
+    """Equal: integers and flags exactly, floats to a few ulps (bit for bit on the machines we
+    use; elsewhere numpy's SIMD functions may round differently, see tests/test_kernels.py)."""
+    assert a.keys() == b.keys()
+    for k in b:
+        x, y = a[k], b[k]
+        assert x.shape == y.shape and x.dtype == y.dtype, k
+        if x.dtype.kind in "biu":
+            np.testing.assert_array_equal(x, y, err_msg=k)
+        else:
+            np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=k)
+            np.testing.assert_allclose(np.nan_to_num(x, posinf=0, neginf=0), np.nan_to_num(y, posinf=0, neginf=0),
+                                       rtol=1e-13, atol=0.0, err_msg=k)
+
+
+def _manoeuvring(duration, rate, lat=55.0 * DEG, lon=37.0 * DEG, h=6000.0):
+    """A 200 m/s flight with a turn and a climb (a nonzero line-of-sight jerk)."""
+    t = np.arange(0.0, duration, 1.0 / rate)
+    C = earth.C_n_e(lat, lon).T
+    psi = 0.6 + 0.02 * np.maximum(t - 40.0, 0.0)
+    v_n = np.stack([200.0 * np.cos(psi), 3.0 * np.sin(t / 20.0), 200.0 * np.sin(psi)], axis=-1)
+    p_n = np.cumsum(v_n, axis=0) / rate
+    pos = earth.geodetic_to_ecef(lat, lon, h) + p_n @ C.T
+    return pos, v_n @ C.T, t
+
+
+class _PlainSource:
+    """default_broadcast() behind plain methods (no kernel fast path in the receiver)."""
+
+    def __init__(self, eph):
+        self._e = eph
+        self.prns, self.iono_alpha, self.iono_beta = eph.prns, eph.iono_alpha, eph.iono_beta
+
+    def sat_state(self, prns, t, week=None):
+        return self._e.sat_state_reference(prns, t, week)
+
+    def select(self, prns, t, week=None):
+        return self._e.select_reference(prns, t, week)
+
+    def tgd(self, prns, t, week=None):
+        return self._e.tgd(prns, t, week)
+
+
+_BLOCK_CASES = {
+    # the paper's start on a broadcast set change, a J/S ramp, L1 + L2, a manoeuvre
+    "set-change-jammed-dual": dict(gps=SET_CHANGE, dur=240.0, rate=10.0, cfg=dict(dual_frequency=True),
+                                   jammer=dict(profile_t_s=(0.0, 60.0, 120.0, 200.0),
+                                               profile_js_db=(0.0, 0.0, 45.0, 0.0))),
+    # a transmitter that leaves L2 alone (L1 carrier lost and regained), 20 Hz from 100 Hz
+    "transmitter-20hz": dict(gps=GPS0, dur=90.0, rate=20.0, input_rate=100.0, cfg=dict(dual_frequency=True),
+                             jammer=dict(pos_e=tuple(earth.geodetic_to_ecef(55.3 * DEG, 37.4 * DEG, 100.0)),
+                                         eirp_dbw=15.0, affects_l2=False)),
+    # circular orbits, 1 Hz, no mask, white multipath, no Shapiro delay
+    "nominal-1hz": dict(gps=GPS0, dur=900.0, rate=1.0, nominal=True,
+                        cfg=dict(elevation_mask_rad=0.0, multipath_tau_s=0.0, shapiro=False)),
+    # a source without the receiver's fast path; a fast-slipping receiver
+    "plain-source": dict(gps=SET_CHANGE, dur=120.0, rate=5.0, plain=True, cfg=dict(slip_rate_hz=0.5)),
+}
+
+
+@pytest.mark.parametrize("case", list(_BLOCK_CASES))
+def test_blocked_simulation_equals_the_whole_run_reference(eph, monkeypatch, case):
+    """simulate_gnss runs in blocks of epochs with numba kernels (candidate nodes only for the
+    smooth errors); _simulate_reference is the whole-run numpy simulation. Small blocks and
+    chunks here: many block boundaries, the carried state crosses each."""
+    from micronav.simulation import gnss_receiver as gr
+    from micronav.simulation.jamming import JammerConfig
+
+    c = _BLOCK_CASES[case]
+    monkeypatch.setattr(gr, "_BLOCK_EPOCHS", 97)
+    monkeypatch.setattr(gr, "_CHUNK_ROWS", 131)
+    pos, vel, t = _manoeuvring(c["dur"], c.get("input_rate", c["rate"]))
+    src = NominalConstellation(epoch=c["gps"]) if c.get("nominal") else (_PlainSource(eph) if c.get("plain") else eph)
+    cfg = GnssReceiverConfig(rate_hz=c["rate"], **c["cfg"])
+    jam = JammerConfig(**c["jammer"]) if "jammer" in c else None
+    a = gr._simulate(pos, vel, t, c["gps"], src, cfg, np.random.default_rng(21), jam, True)
+    b = gr._simulate_reference(pos, vel, t, c["gps"], src, cfg, np.random.default_rng(21), jam, True)
+    assert np.sum(b.obs.prn >= 0) > 3 * b.obs.t.size
+    _assert_same_arrays(_all_arrays(a), _all_arrays(b))
+    # the observations alone (no truth kept) are the same arrays
+    o = simulate_gnss(pos, vel, t, c["gps"], src, cfg, np.random.default_rng(21), jam)
+    _assert_same_arrays(_all_arrays(type(a)(o, None, None)), _all_arrays(type(a)(b.obs, None, None)))
+
+
+def test_candidate_nodes_leave_the_arrays_unchanged(eph, monkeypatch):
+    """The smooth errors are evaluated only near satellites that may be above the mask; with
+    every node a candidate the arrays are the same (a low mask: many rise and set)."""
+    from micronav.simulation import gnss_receiver as gr
+
+    pos, vel, t = _manoeuvring(600.0, 10.0)
+    cfg = GnssReceiverConfig(elevation_mask_rad=5.0 * DEG, dual_frequency=True)
+    gps = (1590, SET_CHANGE[1] + 5 * 3600.0)
+    a = _all_arrays(simulate_gnss_with_truth(pos, vel, t, gps, eph, cfg, np.random.default_rng(3)))
+    monkeypatch.setattr(gr, "_candidate_nodes", lambda pos_b, *args: np.ones(pos_b.shape[:2], dtype=bool))
+    b = _all_arrays(simulate_gnss_with_truth(pos, vel, t, gps, eph, cfg, np.random.default_rng(3)))
+    for k in b:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)

@@ -214,7 +214,8 @@ def test_tracking_state_machine_kernel_matches_numpy():
     new = rng.random((m, s)) < 0.002
     cfg = jamming.TrackingConfig()
     for dt in (0.1, 0.05):
-        np.testing.assert_array_equal(_track_channels(cn0, ok, new, dt, cfg), jamming.track_channels(cn0, ok, new, dt, cfg))
+        np.testing.assert_array_equal(_track_channels(cn0, ok, new, dt, cfg),
+                                      jamming.track_channels_reference(cn0, ok, new, dt, cfg))
 
 
 # ------------------------------------------------------------------------------- sessions
@@ -341,3 +342,119 @@ def test_fixed_antenna_lever_fast_path():
         _same(ant.a(t), ant.lever_b + np.sin(ph)[..., None] * ant.scan_amplitude_b)
         _same(ant.a_dot(t), (2.0 * np.pi * 2.0 * np.cos(ph))[..., None] * ant.scan_amplitude_b)
         assert ant.a(1.5).shape == (3,) and ant.a_dot(1.5).shape == (3,)
+
+
+# ------------------------------------------------------------------------------- GNSS (issue 5)
+@pytest.mark.parametrize("policy", ["latest", "nearest"])
+def test_broadcast_ephemeris_kernels_match_numpy(policy):
+    from micronav.gnss.constellation import default_broadcast
+
+    eph = default_broadcast(policy)
+    rng = np.random.default_rng(13)
+    prn = rng.integers(-2, 36, 20000)  # PRNs without sets and out of range included
+    t = 1590 * 604800.0 + 4 * 86400.0 + rng.uniform(-8 * 3600.0, 26 * 3600.0, prn.size)
+    np.testing.assert_array_equal(eph.select(prn, t), eph.select_reference(prn, t))
+    for rel in (True, False):
+        a, b = eph.sat_state(prn, t, include_relativity=rel), eph.sat_state_reference(prn, t, include_relativity=rel)
+        for x, y in zip(a, b):
+            _same(x, y)
+    # (epochs, PRNs) grids with a week and scalar queries keep numpy's shapes
+    g_a = eph.sat_state(eph.prns[None, :], (4 * 86400.0 + np.arange(0.0, 600.0, 7.0))[:, None], 1590)
+    g_b = eph.sat_state_reference(eph.prns[None, :], (4 * 86400.0 + np.arange(0.0, 600.0, 7.0))[:, None], 1590)
+    for x, y in zip(g_a, g_b):
+        _same(x, y)
+    s0 = eph.sat_state(5, 4 * 86400.0, week=1590)
+    assert s0.pos_e.shape == (3,) and s0.valid.shape == () and bool(s0.valid)
+    st, tgd = eph.sat_state_tgd(prn, t)
+    _same(tgd, eph.tgd(prn, t))
+    for x, y in zip(st, eph.sat_state_reference(prn, t)):
+        _same(x, y)
+
+
+def test_kepler_kernel_stops_on_the_twelfth_iterate():
+    """The kernel stops Newton's iteration at a fixed point or a 2-cycle (here ~250 of the
+    50 000 end in one): the 12th iterate of ephemeris._eccentric_anomaly all the same
+    (eccentricities 0 to 0.3, every mean anomaly)."""
+    from micronav.gnss import _kernels as gk
+    from micronav.gnss.ephemeris import _eccentric_anomaly
+
+    rng = np.random.default_rng(14)
+    n = 50000
+    m = rng.uniform(-40.0, 40.0, n)
+    e = np.concatenate([np.zeros(100), rng.uniform(0.0, 0.03, n - 1100), rng.uniform(0.03, 0.3, 1000)])
+    work, y, x = np.empty((n, 4)), np.empty(n), np.empty(n)
+    idx = np.arange(n, dtype=np.int64)
+    zeros_i = np.zeros(n, dtype=np.int64)
+    gk.kepler_pass1(idx, zeros_i, np.zeros(n), zeros_i, np.zeros(n), m, e, np.zeros(n), work, y, x)
+    ecc = _eccentric_anomaly(m, e)
+    _same(work[:, 1], ecc)
+    _same(work[:, 2], np.sin(ecc))
+    _same(work[:, 3], np.cos(ecc))
+
+
+@pytest.mark.parametrize("shape, n, tau", [((), 5000, 30.0), (31, 4001, 30.0), ((3, 4), 777, 1.0 / 60.0),
+                                           (5, 2, 3.0), (4, 100, 0.0)])
+def test_gauss_markov_kernel_matches_lfilter(shape, n, tau):
+    a = ge.gauss_markov_unit(np.random.default_rng(15), n, shape, tau, 0.1)
+    _same(a, ge.gauss_markov_unit_reference(np.random.default_rng(15), n, shape, tau, 0.1))
+    stream = ge.GaussMarkovStream(np.random.default_rng(15), shape, tau, 0.1)
+    parts = [stream.next(min(333, n - i)) for i in range(0, n, 333)]
+    _same(np.concatenate(parts), a)
+
+
+def test_tracking_kernel_matches_the_numpy_state_machine_in_blocks():
+    rng = np.random.default_rng(16)
+    m, s = 4000, 12
+    cn0 = 35.0 + 12.0 * np.sin(np.arange(m)[:, None] / 150.0 + rng.uniform(0, 6, s)) + rng.normal(0, 2, (m, s))
+    cn0[rng.random((m, s)) < 0.01] = np.nan
+    ok = rng.random((m, s)) > 0.02
+    new = rng.random((m, s)) < 0.002
+    cfg = jamming.TrackingConfig()
+    for dt in (0.1, 0.05):
+        ref = jamming.track_channels_reference(cn0, ok, new, dt, cfg)
+        np.testing.assert_array_equal(jamming.track_channels(cn0, ok, new, dt, cfg), ref)
+        tracker = jamming.ChannelTracker(s, dt, cfg)
+        blocks = [tracker.step(cn0[i:i + 333], ok[i:i + 333], new[i:i + 333]) for i in range(0, m, 333)]
+        np.testing.assert_array_equal(np.concatenate(blocks), ref)
+
+
+def test_smooth_process_where_matches_value():
+    rng = np.random.default_rng(17)
+    proc = ge.SmoothProcess.draw(rng, (6, 3), np.array([0.3, 0.8, 0.5]), 7200.0)
+    t = np.linspace(0.0, 3000.0, 301)
+    where = rng.random((t.size, 6)) < 0.4
+    for rate in (False, True):
+        a = proc.rate(t, where=where) if rate else proc.value(t, where=where)
+        b = proc.rate_reference(t) if rate else proc.value_reference(t)
+        _same(a[where], b[where])
+        assert np.all(a[~where] == 0.0)
+
+
+def test_set_change_offsets_kernel_matches_numpy():
+    from micronav.gnss.constellation import default_broadcast
+    from micronav.simulation import gnss_receiver as gr
+
+    eph = default_broadcast()
+    prns = eph.prns
+    s_nodes = np.arange(352790.0, 352800.0 + 6 * 3600.0, 1.0)  # the paper's start and the next switches
+    rows = eph.select(prns[None, :], s_nodes[:, None], 1590)
+    valid = rows >= 0
+    valid[3000:3100, 4] = False  # a gap: the next run starts from zero again
+    a_off, a_rows = gr._set_change_offsets(eph, prns, s_nodes, 1590, rows, valid)
+    b_off, b_rows = gr._set_change_offsets_reference(eph, prns, s_nodes, 1590, rows, valid)
+    assert len(b_rows) > 30 and np.any(b_off != 0.0)
+    _same(a_off, b_off)
+    assert a_rows.keys() == b_rows.keys()
+    for r in b_rows:
+        _same(a_rows[r], b_rows[r])
+
+
+def test_epoch_jerk_kernel_matches_numpy():
+    from micronav.simulation import _gnss_kernels as gnk
+    from micronav.simulation.gnss_receiver import _epoch_jerk
+
+    v = np.cumsum(np.random.default_rng(18).standard_normal((1001, 3)), axis=0)
+    for k in (np.arange(0, 1001, 20), np.array([0, 1, 2, 999, 1000])):
+        out = np.empty((k.size, 3))
+        gnk.epoch_jerk(v, 0.005, k, out)
+        _same(out, _epoch_jerk(v, 0.005, k))

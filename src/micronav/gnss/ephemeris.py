@@ -29,6 +29,11 @@ Selection of the set (``policy``):
 
 Unhealthy sets (SV health != 0) are never used; a query with no valid set has ``valid``
 False and NaN outputs.
+
+:meth:`BroadcastEphemeris.select` and :meth:`BroadcastEphemeris.sat_state` are numba kernels
+(:mod:`micronav.gnss._kernels`) that repeat the numpy code kept as
+:meth:`~BroadcastEphemeris.select_reference`, :meth:`~BroadcastEphemeris.sat_state_reference`
+and :func:`kepler_state` (equal bit for bit; tested in ``tests/test_kernels.py``).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from micronav.gnss import _kernels as _kern
 from micronav.gnss.rinex import SECONDS_PER_WEEK, EphemerisTable, NavData, read_nav
 
 #: WGS-84 Earth gravitational constant used by the GPS control segment, m^3/s^2 (IS-GPS-200)
@@ -192,6 +198,38 @@ class BroadcastEphemeris:
         self._params = {k: getattr(t, k) for k in (
             "sqrt_a", "e", "delta_n", "m0", "omega", "cus", "cuc", "crs", "crc", "cis", "cic",
             "i0", "idot", "omega0", "omega_dot", "toe")}
+        self._build_kernel_tables()
+
+    def _build_kernel_tables(self) -> None:
+        """Flat per-PRN row lists, the ``latest`` ranks and the per-row mean motion for the
+        numba kernels (:mod:`micronav.gnss._kernels`); the same numbers :meth:`select_reference`
+        and :func:`kepler_state` form per query."""
+        t = self.table
+        n_tab = int(max(self._rows, default=-1)) + 1
+        start = np.zeros(n_tab, dtype=np.int64)
+        count = np.zeros(n_tab, dtype=np.int64)
+        flat, ranks = [], []
+        pos = 0
+        for p in sorted(self._rows):
+            rows = self._rows[p]
+            start[p], count[p] = pos, len(rows)
+            order = np.lexsort((t.iode[rows], self._tx[rows], self._toe_abs[rows]))
+            rank = np.empty(len(rows), dtype=np.int64)
+            rank[order] = np.arange(len(rows))
+            flat.append(np.asarray(rows, dtype=np.int64))
+            ranks.append(rank)
+            pos += len(rows)
+        c = np.ascontiguousarray
+        self._k_start, self._k_count = start, count
+        self._k_rows = c(np.concatenate(flat) if flat else np.zeros(0, np.int64), dtype=np.int64)
+        self._k_rank = c(np.concatenate(ranks) if ranks else np.zeros(0, np.int64), dtype=np.int64)
+        self._k_half_fit = c(self._half_fit, dtype=float)
+        # kepler_state's n = sqrt(mu / a^3) + delta_n, by numpy (its a**3 is SVML's pow)
+        a = t.sqrt_a ** 2
+        self._k_n = c(np.sqrt(MU_GPS / a**3) + t.delta_n, dtype=float)
+        self._k_cols = {k: c(getattr(t, k)) for k in (
+            "toe_week", "toe", "toc_week", "toc", "af0", "af1", "af2", "tgd", "sqrt_a", "e", "m0", "omega", "cus",
+            "cuc", "crs", "crc", "cis", "cic", "i0", "idot", "omega0", "omega_dot")}
 
     # -- construction --------------------------------------------------------------------
     @classmethod
@@ -208,12 +246,33 @@ class BroadcastEphemeris:
         return np.array(sorted(p for p, r in self._rows.items() if len(r)), dtype=np.int64)
 
     # -- selection -----------------------------------------------------------------------
+    def _queries(self, prns, t, week):
+        """Flat contiguous (prn, week, sow) of the broadcast queries, and their shape."""
+        w, sow = split_time(t, week)
+        prns, w, sow = np.broadcast_arrays(np.asarray(prns, dtype=np.int64), w, sow)
+        c = np.ascontiguousarray
+        return (c(prns.reshape(-1), dtype=np.int64), c(w.reshape(-1), dtype=np.int64), c(sow.reshape(-1), dtype=float),
+                prns.shape)
+
+    def _select_flat(self, prn, w, sow) -> np.ndarray:
+        out = np.empty(prn.shape[0], dtype=np.int64)
+        cols = self._k_cols
+        _kern.select(prn, w, sow, self._k_start, self._k_count, self._k_rows, self._k_rank, cols["toe_week"],
+                     cols["toe"], self._k_half_fit, self.policy == "latest", out)
+        return out
+
     def select(self, prns, t, week=None) -> np.ndarray:
         """Row index into :attr:`table` of the set used for each query, -1 where none.
 
         ``prns`` and ``t`` broadcast together; ``t`` is continuous GPS seconds, or seconds of
-        ``week`` when ``week`` is given.
+        ``week`` when ``week`` is given. A numba kernel (the operations of
+        :meth:`select_reference`).
         """
+        prn, w, sow, shape = self._queries(prns, t, week)
+        return self._select_flat(prn, w, sow).reshape(shape)
+
+    def select_reference(self, prns, t, week=None) -> np.ndarray:
+        """:meth:`select` in plain numpy (the reference of the kernel)."""
         w, sow = split_time(t, week)
         prns, w, sow = np.broadcast_arrays(np.asarray(prns, dtype=np.int64), w, sow)
         out = np.full(prns.shape, -1, dtype=np.int64)
@@ -240,6 +299,24 @@ class BroadcastEphemeris:
         return out
 
     # -- evaluation ----------------------------------------------------------------------
+    def _state_flat(self, prn, w, sow, include_relativity: bool = True):
+        """(pos (Q, 3), vel (Q, 3), clk, drift, row) of flat queries: the kernels of
+        :mod:`micronav.gnss._kernels`, numpy's ``arctan2`` between their passes."""
+        idx = self._select_flat(prn, w, sow)
+        n = prn.shape[0]
+        cols = self._k_cols
+        work, y_nu, x_nu = np.empty((n, 4)), np.empty(n), np.empty(n)
+        _kern.kepler_pass1(idx, w, sow, cols["toe_week"], cols["toe"], cols["m0"], cols["e"], self._k_n, work, y_nu,
+                           x_nu)
+        nu = np.arctan2(y_nu, x_nu)
+        pos, vel, clk, drift = np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n)
+        _kern.kepler_pass2(idx, w, sow, work, nu, cols["sqrt_a"], cols["e"], self._k_n, cols["omega"], cols["cus"],
+                           cols["cuc"], cols["crs"], cols["crc"], cols["cis"], cols["cic"], cols["i0"], cols["idot"],
+                           cols["omega0"], cols["omega_dot"], cols["toe"], cols["toc_week"], cols["toc"], cols["af0"],
+                           cols["af1"], cols["af2"], OMEGA_E_GPS, F_REL, bool(include_relativity), pos, vel, clk,
+                           drift)
+        return pos, vel, clk, drift, idx
+
     def sat_state(self, prns, t, week=None, *, include_relativity: bool = True) -> SatState:
         """Position, velocity (ECEF), clock and clock drift of satellites ``prns`` at GPS time
         ``t`` (continuous GPS s, or seconds of ``week``). ``prns`` and ``t`` broadcast; pass
@@ -250,10 +327,28 @@ class BroadcastEphemeris:
         (IS-GPS-200 20.3.3.3.3.1); one correction is exact to < 1e-12 s.
         ``include_relativity=False`` leaves the relativistic term out of ``clk_s`` and
         ``clk_drift`` (the convention of IGS precise clocks).
+
+        Numba kernels (the operations of :meth:`sat_state_reference`: equal bit for bit).
         """
+        prn, w, sow, shape = self._queries(prns, t, week)
+        pos, vel, clk, drift, idx = self._state_flat(prn, w, sow, include_relativity)
+        return SatState(pos.reshape(shape + (3,)), vel.reshape(shape + (3,)), clk.reshape(shape),
+                        drift.reshape(shape), (idx >= 0).reshape(shape))
+
+    def sat_state_tgd(self, prns, t, week=None):
+        """``(sat_state(prns, t, week), tgd(prns, t, week))`` from one set selection."""
+        prn, w, sow, shape = self._queries(prns, t, week)
+        pos, vel, clk, drift, idx = self._state_flat(prn, w, sow, True)
+        tgd = np.where(idx >= 0, self._k_cols["tgd"][np.maximum(idx, 0)], np.nan)
+        st = SatState(pos.reshape(shape + (3,)), vel.reshape(shape + (3,)), clk.reshape(shape), drift.reshape(shape),
+                      (idx >= 0).reshape(shape))
+        return st, tgd.reshape(shape)
+
+    def sat_state_reference(self, prns, t, week=None, *, include_relativity: bool = True) -> SatState:
+        """:meth:`sat_state` in plain numpy (the reference of the kernels)."""
         w, sow = split_time(t, week)
         prns, w, sow = np.broadcast_arrays(np.asarray(prns, dtype=np.int64), w, sow)
-        idx = self.select(prns, sow, w)
+        idx = self.select_reference(prns, sow, w)
         valid = idx >= 0
         k = np.where(valid, idx, 0)
         tb = self.table

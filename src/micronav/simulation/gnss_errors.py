@@ -69,6 +69,7 @@ from scipy.signal import lfilter
 from scipy.special import i0e
 
 from micronav.core.sensor_spec import gauss_markov_discrete
+from micronav.simulation import _gnss_kernels as _gk
 from micronav.simulation import _kernels as _nb
 
 __all__ = [
@@ -83,6 +84,7 @@ __all__ = [
     "SmoothProcess",
     "SmoothField",
     "gauss_markov_unit",
+    "GaussMarkovStream",
     "dll_jitter_chips",
     "pll_jitter_rad",
     "fll_jitter_hz",
@@ -292,12 +294,58 @@ def simulate_oscillator(
 # --------------------------------------------------------------------------------------------
 
 
+def _gm_coefficients(tau: float, dt: float):
+    """(phi, sqrt(q)) of the unit-variance Gauss-Markov step (gauss_markov_discrete)."""
+    phi, q = gauss_markov_discrete(1.0, tau, dt)
+    return float(phi), math.sqrt(float(q))
+
+
 def gauss_markov_unit(rng: np.random.Generator, n: int, shape, tau: float, dt: float) -> np.ndarray:
     """Unit-variance stationary first-order Gauss-Markov paths, (n, *shape), step ``dt``.
 
     Exact discretisation (:func:`micronav.core.sensor_spec.gauss_markov_discrete`); the
-    paths start in the stationary distribution. ``tau <= 0`` gives white noise.
+    paths start in the stationary distribution. ``tau <= 0`` gives white noise. The
+    recursion is a numba kernel, in place on the draws (the operations of
+    :func:`gauss_markov_unit_reference`: equal bit for bit).
     """
+    shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else (int(shape),)
+    z = rng.standard_normal((n,) + shape)
+    if tau <= 0.0 or n < 2 or z.size == 0:
+        return z
+    phi, sq = _gm_coefficients(tau, dt)
+    flat = z.reshape(n, -1)
+    _gk.gm_filter(flat, phi, sq, np.empty(flat.shape[1]), True)
+    return z
+
+
+class GaussMarkovStream:
+    """The draws and paths of :func:`gauss_markov_unit` a block of rows at a time.
+
+    ``next(k)`` returns the next ``k`` rows (n, *shape) of the paths that one call
+    ``gauss_markov_unit(rng, n, shape, tau, dt)`` would give, drawing them from ``rng`` as
+    that call does (``standard_normal`` fills row by row, so consecutive blocks take the same
+    numbers); blocks of one stream must not interleave with other draws from ``rng``.
+    """
+
+    def __init__(self, rng: np.random.Generator, shape, tau: float, dt: float):
+        self.rng = rng
+        self.shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else (int(shape),)
+        self.white = tau <= 0.0
+        self.phi, self.sq = (0.0, 0.0) if self.white else _gm_coefficients(tau, dt)
+        self.prev = np.empty(int(np.prod(self.shape)))
+        self.first = True
+
+    def next(self, k: int, out=None) -> np.ndarray:
+        z = np.empty((k,) + self.shape) if out is None else out
+        self.rng.standard_normal(out=z)
+        if not self.white and k:
+            _gk.gm_filter(z.reshape(k, -1), self.phi, self.sq, self.prev, self.first)
+        self.first = self.first and k == 0
+        return z
+
+
+def gauss_markov_unit_reference(rng: np.random.Generator, n: int, shape, tau: float, dt: float) -> np.ndarray:
+    """:func:`gauss_markov_unit` in plain numpy and scipy (the reference of the kernel)."""
     shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else (int(shape),)
     z = rng.standard_normal((n,) + shape)
     if tau <= 0.0:
@@ -352,13 +400,36 @@ class SmoothProcess:
                            np.ascontiguousarray(amp), rate, out)
         return out.reshape(t.shape + shape)
 
-    def value(self, t) -> np.ndarray:
-        """Values at times ``t`` (T,) -> (T, *shape)."""
+    def _where(self, t, where, rate: bool):
+        """value / rate at ``t`` (T,) only where ``where`` (T, *shape[:j]) holds (the others
+        0): the numbers of :meth:`value` / :meth:`rate` there."""
+        t = np.asarray(t, dtype=float)
+        where = np.asarray(where, dtype=bool)
+        k_n = self.omega.shape[-1]
+        shape = self.omega.shape[:-1]
+        if t.ndim != 1 or where.shape[0] != t.size or where.shape[1:] != shape[: where.ndim - 1] or k_n > 128:
+            raise ValueError(f"where must be (T, *shape[:j]) for T = {t.size} times, shape {shape}; got {where.shape}")
+        amp = np.broadcast_to(np.asarray(self._amp(), dtype=float), shape).reshape(-1)
+        group = int(np.prod(shape[where.ndim - 1:]))
+        out = np.empty((t.size, amp.size))
+        _gk.smooth_process_where(t, np.ascontiguousarray(self.omega.reshape(-1, k_n), dtype=float),
+                                 np.ascontiguousarray(self.phase.reshape(-1, k_n), dtype=float),
+                                 np.ascontiguousarray(amp), rate, np.ascontiguousarray(where.reshape(t.size, -1)),
+                                 group, out)
+        return out.reshape(t.shape + shape)
+
+    def value(self, t, where=None) -> np.ndarray:
+        """Values at times ``t`` (T,) -> (T, *shape); with ``where`` (T, *shape[:j]) bool
+        only there (0 elsewhere)."""
+        if where is not None:
+            return self._where(t, where, False)
         out = self._fast(t, False)
         return self.value_reference(t) if out is None else out
 
-    def rate(self, t) -> np.ndarray:
-        """Time derivatives at ``t`` -> (T, *shape)."""
+    def rate(self, t, where=None) -> np.ndarray:
+        """Time derivatives at ``t`` -> (T, *shape); ``where`` as for :meth:`value`."""
+        if where is not None:
+            return self._where(t, where, True)
         out = self._fast(t, True)
         return self.rate_reference(t) if out is None else out
 

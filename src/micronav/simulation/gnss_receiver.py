@@ -87,6 +87,16 @@ clock error appears only in the measurements).
 Limitations: the antenna axis is the local vertical (no attitude input); the satellite
 transmit-power variation with off-nadir angle, C/N0 fading, half-cycle (Costas) slips and
 receiver clock steering are not modelled.
+
+Implementation (docs/performance.md): :func:`_simulate` draws every random array first, in
+the order of the whole-run numpy simulation :func:`_simulate_reference` (kept as the
+reference), then runs over the epochs in blocks of :data:`_BLOCK_EPOCHS` with numba kernels
+(:mod:`micronav.simulation._gnss_kernels`; numpy's SVML functions between them), carrying the
+sequential state (Gauss-Markov paths, tracking state machine, ambiguity and lock segments,
+carrier-rate differences) from block to block: the working arrays stay in the cache and time
+and memory are linear in the flight length. The smooth orbit and clock errors and the
+visibility sub-grid are evaluated only near satellites that may be above the mask
+(:func:`_candidate_nodes`). The arrays are those of the reference bit for bit (tested).
 """
 
 from __future__ import annotations
@@ -98,7 +108,7 @@ import numpy as np
 
 from micronav.core.earth import GM, ecef_to_geodetic
 from micronav.core.units import C_LIGHT, DEG
-from micronav.gnss.ephemeris import OMEGA_E_GPS, split_time
+from micronav.gnss.ephemeris import OMEGA_E_GPS, BroadcastEphemeris, split_time
 from micronav.core.types import GnssObservations
 from micronav.gnss.models import (
     F_L1,
@@ -108,13 +118,16 @@ from micronav.gnss.models import (
     klobuchar_delay_s,
     tropo_delay_m,
     tropo_mapping,
+    tropo_zenith_m,
 )
 from micronav.simulation.gnss_errors import (
     OSCILLATOR_PRESETS,
     OscillatorConfig,
     SmoothField,
     SmoothProcess,
+    GaussMarkovStream,
     costas_mean_time_to_slip,
+    dbhz_to_ratio,
     dll_jitter_chips,
     fll_jitter_hz,
     gauss_markov_unit,
@@ -122,9 +135,11 @@ from micronav.simulation.gnss_errors import (
     pll_jitter_rad,
     simulate_oscillator,
 )
+from micronav.simulation import _gnss_kernels as _gk
 from micronav.simulation import _kernels as _nb
 from micronav.simulation.jamming import (
     CA_CHIP_RATE,
+    ChannelTracker,
     MODE_FULL,
     MODE_NO_CARRIER,
     MODE_NO_TRACK,
@@ -421,6 +436,23 @@ def _gnss_epochs(t, rate_hz: float) -> np.ndarray:
     return np.arange(0, t.size, k)
 
 
+def _gnss_epochs_step(t, rate_hz: float):
+    """(:func:`_gnss_epochs`, the median step of ``t``) from one ``np.diff`` of ``t``."""
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError("t must be a 1-D array of at least 2 times")
+    dt_in = np.diff(t)
+    d0 = float(np.median(dt_in))
+    if d0 <= 0.0 or np.max(np.abs(dt_in - d0)) > 1e-6 * d0:
+        raise ValueError("t must be strictly increasing with a uniform step")
+    step = (1.0 / rate_hz) / d0
+    k = int(round(step))
+    if k < 1 or abs(step - k) > 1e-6 * step:
+        raise ValueError(
+            f"the sampling step of t ({d0} s) must be 1/rate_hz = {1.0 / rate_hz} s or an integer fraction of it"
+        )
+    return np.arange(0, t.size, k), d0
+
+
 class _SatTable:
     """Satellite states on a uniform node grid, cubic-Hermite interpolated per (PRN, time)."""
 
@@ -477,6 +509,54 @@ class _SatTable:
 
 
 def _set_change_offsets(constellation, prns, s_nodes, week, rows, valid):
+    """:func:`_set_change_offsets_reference` with the sums over the node grid in a numba
+    kernel (the same operations: numpy's cumsum along the nodes)."""
+    g_n, n_p = rows.shape
+    ok = valid & (rows >= 0)
+    sw = np.zeros((g_n, n_p), dtype=bool)
+    sw[1:] = ok[1:] & ok[:-1] & (rows[1:] != rows[:-1])
+    gs, ps = np.nonzero(sw)
+    if gs.size == 0:
+        return np.zeros((g_n, n_p, 7)), {}
+    jump = np.nan_to_num(_set_change_jumps(constellation, prns, s_nodes, week, rows, gs, ps))
+    sw_index = np.full((g_n, n_p), -1, dtype=np.int64)
+    sw_index[gs, ps] = np.arange(gs.size)
+    n_rows = int(np.max(rows[ok])) + 1
+    off = np.empty((g_n, n_p, 7))
+    first_off = np.empty((n_rows, 7))
+    seen = np.empty(n_rows, dtype=bool)
+    _gk.set_change_offsets(ok, np.ascontiguousarray(rows, dtype=np.int64), sw_index, np.ascontiguousarray(jump),
+                           n_rows, off, first_off, seen)
+    return off, {int(r): first_off[r] for r in np.flatnonzero(seen)}
+
+
+def _set_change_jumps(constellation, prns, s_nodes, week, rows, gs, ps):
+    """The jumps (J, 7) of the broadcast at the set switches ``(gs, ps)`` (node, PRN index),
+    located by bisection (the operations of :func:`_set_change_offsets_reference`)."""
+    pr = prns[ps]
+    new_row = rows[gs, ps]
+    lo, hi = s_nodes[gs - 1].astype(float), s_nodes[gs].astype(float)
+    wk = np.int64(week)
+    for _ in range(20):  # 1 s / 2^20 = 1 us
+        mid = 0.5 * (lo + hi)
+        is_new = np.asarray(constellation.select(pr, mid, wk)) == new_row
+        hi, lo = np.where(is_new, mid, hi), np.where(is_new, lo, mid)
+    tgd_fn = getattr(constellation, "tgd", None)
+    states = []
+    for tq in (lo, hi):
+        st = constellation.sat_state(pr, tq, wk)
+        tgd = 0.0 if tgd_fn is None else np.nan_to_num(tgd_fn(pr, tq, wk))
+        states.append((st.pos_e, st.vel_e, st.clk_s - tgd, st.clk_drift))
+    (p0, v0, c0, d0), (p1, v1, c1, d1) = states
+    dt = (hi - lo)[:, None]
+    jump = np.empty((gs.size, 7))
+    jump[:, 0:3] = p1 - p0 - 0.5 * dt * (v0 + v1)
+    jump[:, 3:6] = v1 - v0
+    jump[:, 6] = c1 - c0 - 0.5 * dt[:, 0] * (d0 + d1)
+    return jump
+
+
+def _set_change_offsets_reference(constellation, prns, s_nodes, week, rows, valid):
     """Offsets that keep the *true* satellite continuous where the broadcast set changes.
 
     ``rows`` (G, P) the broadcast set (row of the ephemeris table, ``constellation.select``)
@@ -606,21 +686,9 @@ def _assign_channels(vis, el, n_ch: int):
 
 
 def _track_channels(cn0_dbhz, carrier_ok, new_sat, dt: float, cfg) -> np.ndarray:
-    """:func:`micronav.simulation.jamming.track_channels` (the reference) by a numba kernel:
-    the same state machine, the same modes."""
-    cn0 = np.asarray(cn0_dbhz, dtype=float)
-    m_ep, n_ch = cn0.shape
-    out = np.full((m_ep, n_ch), MODE_NO_TRACK, dtype=np.int64)
-    if m_ep == 0:
-        return out
-    c = np.nan_to_num(cn0, nan=-np.inf)
-    n_code = int(math.ceil(cfg.code_reacq_s / dt - 1e-9))
-    n_carr = int(math.ceil(cfg.carrier_reacq_s / dt - 1e-9))
-    _nb.track_channels(np.ascontiguousarray(c), np.ascontiguousarray(carrier_ok, dtype=bool),
-                       np.ascontiguousarray(new_sat, dtype=bool), float(cfg.dll_threshold_dbhz),
-                       float(cfg.pll_threshold_dbhz), float(cfg.dll_threshold_dbhz + cfg.hysteresis_db),
-                       float(cfg.pll_threshold_dbhz + cfg.hysteresis_db), n_code, n_carr, out)
-    return out
+    """:func:`micronav.simulation.jamming.track_channels` (one implementation of the state
+    machine: its numba kernel; the numpy reference is ``jamming.track_channels_reference``)."""
+    return track_channels(cn0_dbhz, carrier_ok, new_sat, dt, cfg)
 
 
 def _mean_rate(x, same_prev, dt):
@@ -646,7 +714,7 @@ def _segments_last(event, m_ep):
 # --------------------------------------------------------------------------------------------
 
 
-def _track_frequency(
+def _track_frequency_reference(
     *,
     freq_hz,
     power_offset_db,
@@ -669,7 +737,8 @@ def _track_frequency(
     rng,
     dt,
 ):
-    """Measurements of one frequency on given channels (returns a dict of (M, S) arrays)."""
+    """Measurements of one frequency on given channels (returns a dict of (M, S) arrays);
+    the whole-run numpy reference of the block kernels of :func:`_simulate`."""
     m_ep, n_ch = el.shape
     lam = C_LIGHT / freq_hz
     nan = np.nan
@@ -813,10 +882,12 @@ def simulate_gnss_with_truth(
     return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, True)
 
 
-def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer,
-              keep_truth: bool) -> GnssSimulation:
-    """The simulation; ``keep_truth`` False skips assembling :class:`GnssTruth` (then None)
-    and frees the large intermediate arrays early (the observations are the same)."""
+def _simulate_reference(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer,
+                        keep_truth: bool) -> GnssSimulation:
+    """The simulation over the whole run at once in numpy (the reference of :func:`_simulate`,
+    which gives the same arrays bit for bit); ``keep_truth`` False skips assembling
+    :class:`GnssTruth` (then None) and frees the large intermediate arrays early (the
+    observations are the same)."""
     pos_in = np.asarray(antenna_pos_e, dtype=float)
     vel_in = np.asarray(antenna_vel_e, dtype=float)
     t_in = np.asarray(t, dtype=float)
@@ -876,7 +947,7 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
     set_offsets = None
     if select_fn is not None:
         rows_nodes = np.asarray(select_fn(prns[None, :], s_nodes[:, None], np.int64(week0)))
-        off_nodes, off_rows = _set_change_offsets(constellation, prns, s_nodes, week0, rows_nodes, valid_b)
+        off_nodes, off_rows = _set_change_offsets_reference(constellation, prns, s_nodes, week0, rows_nodes, valid_b)
         if off_rows:
             set_offsets = off_rows
     if set_offsets is None:
@@ -1025,7 +1096,7 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
         dt=dt,
     )
     mpc, mpp = mp_units()
-    l1 = _track_frequency(
+    l1 = _track_frequency_reference(
         freq_hz=F_L1,
         power_offset_db=0.0,
         range_code=range_code,
@@ -1040,7 +1111,7 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
         gamma = (F_L1 / F_L2) ** 2
         l2_extra = -C_LIGHT * (1.0 - gamma) * tgd  # the L2 clock is clk - gamma TGD, the L1 one clk - TGD
         mpc2, mpp2 = mp_units()
-        l2 = _track_frequency(
+        l2 = _track_frequency_reference(
             freq_hz=F_L2,
             power_offset_db=config.l2_power_offset_db,
             range_code=range_code,
@@ -1100,6 +1171,528 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
         iono_m=np.where(occupied, iono_true, nan),
         tropo_m=np.where(occupied, tropo_true, nan),
         shapiro_m=np.where(occupied, shapiro, nan),
+        multipath_code_m=l1["mp_code"],
+        multipath_carrier_m=l1["mp_carr"],
+        noise_code_m=l1["e_code"],
+        noise_carrier_m=l1["e_carr"],
+        noise_rate_mps=l1["e_rate"],
+        ambiguity_cyc=l1["amb"],
+        channel_mode=l1["mode"],
+        cn0_dbhz=l1["cn0"],
+        cn0_clear_dbhz=l1["cn0_clear"],
+        js_db=l1["js"],
+        slip=l1["slip"],
+    )
+    return GnssSimulation(obs, truth, l2_obs)
+
+
+# --------------------------------------------------------------------------------------------
+# the simulation in blocks of epochs (numba kernels; the same arrays as _simulate_reference)
+# --------------------------------------------------------------------------------------------
+
+#: epochs per block of the simulation (51 s at 10 Hz): the block's working arrays (a few
+#: dozen of (block, channels)) stay in the L2 cache whatever the flight's length
+_BLOCK_EPOCHS = 512
+#: rows per chunk of the visibility and multipath passes
+_CHUNK_ROWS = 2048
+
+
+def _fast_broadcast(constellation) -> bool:
+    """True for a :class:`BroadcastEphemeris` whose queries may go to its flat kernels."""
+    cls = type(constellation)
+    return (isinstance(constellation, BroadcastEphemeris) and cls.sat_state is BroadcastEphemeris.sat_state
+            and cls.select is BroadcastEphemeris.select and cls.tgd is BroadcastEphemeris.tgd)
+
+
+def _grid_state(constellation, prns, s_nodes, week0):
+    """Broadcast states of every PRN on the node grid and the set used (``select``, None for
+    a source without one), as _simulate_reference asks for them."""
+    wk = np.int64(week0)
+    if _fast_broadcast(constellation):
+        prn, w, sow, shape = constellation._queries(prns[None, :], s_nodes[:, None], wk)
+        pos, vel, _, _, rows = constellation._state_flat(prn, w, sow)
+        return pos.reshape(shape + (3,)), vel.reshape(shape + (3,)), (rows >= 0).reshape(shape), rows.reshape(shape)
+    st = constellation.sat_state(prns[None, :], s_nodes[:, None], wk)
+    select_fn = getattr(constellation, "select", None)
+    rows = None if select_fn is None else np.asarray(select_fn(prns[None, :], s_nodes[:, None], wk))
+    return st.pos_e, st.vel_e, np.asarray(st.valid, dtype=bool), rows
+
+
+def _transmit_state(constellation, q_prn, q_s, week0, tgd_fn):
+    """(pos, vel, clk, drift, tgd) of the queries (flat), as _simulate_reference asks for them."""
+    wk = np.int64(week0)
+    if _fast_broadcast(constellation):
+        prn, w, sow, _ = constellation._queries(q_prn, q_s, wk)
+        pos, vel, clk, drift, rows = constellation._state_flat(prn, w, sow)
+        tgd = np.where(rows >= 0, constellation._k_cols["tgd"][np.maximum(rows, 0)], np.nan)
+        return pos, vel, clk, drift, tgd
+    ex = constellation.sat_state(q_prn, q_s, wk)
+    tgd = np.zeros(q_prn.shape) if tgd_fn is None else np.asarray(tgd_fn(q_prn, q_s, wk), dtype=float)
+    c = np.ascontiguousarray
+    return (c(ex.pos_e, dtype=float).reshape(-1, 3), c(ex.vel_e, dtype=float).reshape(-1, 3),
+            c(ex.clk_s, dtype=float).reshape(-1), c(ex.clk_drift, dtype=float).reshape(-1), c(tgd).reshape(-1))
+
+
+def _assign_chunk(vis, el, current, prev_vis, out):
+    """Rows of :func:`_assign_channels` for a chunk of epochs: ``current`` (S,) the channels'
+    PRN indices before it (updated), ``prev_vis`` the visibility row before it (None at the
+    first epoch); ``out`` (n, S)."""
+    n = vis.shape[0]
+    change = np.empty(n, dtype=bool)
+    change[0] = True if prev_vis is None else bool(np.any(vis[0] != prev_vis))
+    change[1:] = np.any(vis[1:] != vis[:-1], axis=1)
+    starts = np.flatnonzero(change)
+    if starts.size == 0 or starts[0] != 0:
+        out[: (starts[0] if starts.size else n)] = current
+    ends = np.append(starts[1:], n)
+    for a, b in zip(starts, ends):
+        v = vis[a]
+        keep = (current >= 0) & v[np.maximum(current, 0)]
+        current = np.where(keep, current, -1)
+        held = set(current.tolist())
+        new = [p for p in np.flatnonzero(v)[np.argsort(-el[a, v])] if p not in held]
+        free = np.flatnonzero(current < 0)
+        for ch, p in zip(free, new):
+            current[ch] = p
+        out[a:b] = current
+    return current
+
+
+#: coarse step of the candidate test, nodes (s)
+_CAND_STEP = 10
+#: the smooth errors are evaluated this many nodes either side of a candidate node: the
+#: sub-grid's Hermite interval and the gradient's neighbours (3), the light time, with room
+_CAND_DILATE = 6
+
+
+def _dilate(mask, d: int):
+    """``mask`` (G, P) or-ed with its shifts by up to ``d`` along axis 0."""
+    cs = np.concatenate([np.zeros((1,) + mask.shape[1:], dtype=np.int64), np.cumsum(mask, axis=0)])
+    g = np.arange(mask.shape[0])
+    hi = np.minimum(g + d + 1, mask.shape[0])
+    lo = np.maximum(g - d, 0)
+    return (cs[hi] - cs[lo]) > 0
+
+
+def _candidate_nodes(pos_b, vel_b, valid_b, s_nodes, s_rx, pos_rx, vel_rx, mask_rad):
+    """(G, P) bool: the nodes near which a PRN may be above the elevation mask.
+
+    Elsewhere the satellite is below the mask whatever its smooth orbit error and set-change
+    offset, so it is not visible in :func:`_simulate_reference` either: :func:`_simulate`
+    evaluates the sub-grid elevations at the candidate nodes (and one either side) only, and
+    the smooth errors :data:`_CAND_DILATE` nodes around them (everything an exact sub-grid
+    elevation, the light time and the errors at a tracked satellite's transmit time use).
+
+    The test is on the broadcast positions every :data:`_CAND_STEP` nodes (an interval is a
+    candidate if either end is), against the mask less a margin: 0.02 rad (the smooth errors
+    and the offsets move a satellite by metres, < 1e-6 rad; the sub-grid's 0.075 s Earth
+    rotation by < 1e-5 rad) plus the most the elevation can change over the step and the
+    receiver's time offset, from the largest satellite and receiver speeds and the shortest
+    range of the run: |d el / dt| <= (v_sat + v_rx) / range + v_rx / 6.3e6 m (the last the
+    turn of the local vertical). A node without a broadcast state at a coarse node keeps its
+    interval; an implausible geometry (range < 100 km) makes every node a candidate.
+    """
+    g_n, p_n = valid_b.shape
+    m_ep = s_rx.size
+    gc = np.unique(np.append(np.arange(0, g_n, _CAND_STEP), g_n - 1))
+    k = np.clip(np.searchsorted(s_rx, s_nodes[gc]), 0, m_ep - 1)
+    t_allow = _CAND_STEP * _NODE_S + float(np.max(np.abs(s_rx[k] - s_nodes[gc]))) + 1.0
+    vb = valid_b[gc]
+    sat = pos_b[gc]
+    rx = pos_rx[k]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        el_c, _ = elevation_azimuth(rx[:, None, :], sat)
+    rng_c = np.linalg.norm(sat - rx[:, None, :], axis=-1)
+    v_sat = float(np.max(np.linalg.norm(vel_b, axis=-1)[valid_b], initial=0.0))
+    v_rx = float(np.max(np.linalg.norm(vel_rx, axis=-1), initial=0.0))
+    range_min = float(np.min(rng_c[vb], initial=np.inf)) - (v_sat + v_rx) * t_allow
+    if not (np.isfinite(range_min) and range_min > 1e5 and np.all(np.isfinite(el_c[vb]))):
+        return np.ones((g_n, p_n), dtype=bool)
+    rate = (v_sat + v_rx) / range_min + v_rx / 6.3e6
+    margin = 0.02 + rate * t_allow
+    cand_c = ~vb | (el_c >= mask_rad - margin)
+    cand_i = cand_c[:-1] | cand_c[1:]  # the interval (gc[i], gc[i + 1])
+    idx = np.clip(np.searchsorted(gc, np.arange(g_n), side="right") - 1, 0, gc.size - 2)
+    return cand_i[idx]
+
+
+def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer,
+              keep_truth: bool) -> GnssSimulation:
+    """The simulation in blocks of :data:`_BLOCK_EPOCHS` epochs (numba kernels and numpy's
+    transcendental functions between them; the arrays of :func:`_simulate_reference` bit for
+    bit). ``keep_truth`` False skips the :class:`GnssTruth` (then None)."""
+    pos_in = np.asarray(antenna_pos_e, dtype=float)
+    vel_in = np.asarray(antenna_vel_e, dtype=float)
+    t_in = np.asarray(t, dtype=float)
+    if pos_in.shape != vel_in.shape or pos_in.ndim != 2 or pos_in.shape[1] != 3 or pos_in.shape[0] != t_in.shape[0]:
+        raise ValueError(
+            f"antenna_pos_e and antenna_vel_e must be (N, 3) with N = len(t) = {t_in.shape[0]}, "
+            f"got {pos_in.shape}, {vel_in.shape}"
+        )
+    if not isinstance(config, GnssReceiverConfig):
+        raise ValueError(f"config must be a GnssReceiverConfig, got {type(config).__name__}")
+    k_ep, dt_in = _gnss_epochs_step(t_in, config.rate_hz)
+    if k_ep.size < 2:
+        return _simulate_reference(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer,
+                                   keep_truth)
+    dt = 1.0 / config.rate_hz
+    t_ep = t_in[k_ep]
+    pos_rx = np.ascontiguousarray(pos_in[k_ep])
+    vel_rx = np.ascontiguousarray(vel_in[k_ep])
+    if vel_in.shape[0] >= 3:
+        jerk_rx = np.empty((k_ep.size, 3))
+        _gk.epoch_jerk(np.ascontiguousarray(vel_in), dt_in, k_ep, jerk_rx)
+    else:
+        jerk_rx = np.ascontiguousarray(_epoch_jerk(vel_in, dt_in, k_ep))
+    m_ep = t_ep.size
+    n_ch = int(config.n_channels)
+    if isinstance(gps_time0, tuple):
+        week0, sow0 = int(gps_time0[0]), float(gps_time0[1])
+    else:
+        w, s = split_time(float(gps_time0))
+        week0, sow0 = int(w), float(s)
+    s_rx = sow0 + t_ep
+    prns = np.asarray(constellation.prns, dtype=np.int64)
+    n_prn = prns.size
+    c = np.ascontiguousarray
+
+    # ---- satellite tables on the 1 s node grid (as _simulate_reference) ------------------
+    g0 = math.floor(s_rx[0] - 0.2) - 1.0
+    g1 = math.ceil(s_rx[-1]) + 2.0
+    s_nodes = np.arange(g0, g1 + 0.5 * _NODE_S, _NODE_S)
+    pos_g, vel_g, valid_g, rows_nodes = _grid_state(constellation, prns, s_nodes, week0)
+    if rows_nodes is not None:
+        rows_nodes = c(rows_nodes, dtype=np.int64)
+    valid_b = valid_g & np.all(np.isfinite(pos_g), axis=-1)
+    pos_b = np.where(valid_b[..., None], pos_g, 0.0)
+    vel_b = np.where(valid_b[..., None], vel_g, 0.0)
+    del pos_g, vel_g, valid_g
+    zeros = np.zeros(valid_b.shape)
+    cand_base = _candidate_nodes(pos_b, vel_b, valid_b, s_nodes, s_rx, pos_rx, vel_rx,
+                                 float(config.elevation_mask_rad))
+    cand = _dilate(cand_base, _CAND_DILATE)
+    orbit_err = SmoothProcess.draw(rng, (n_prn, 3), np.array(config.orbit_error_rac_m), config.orbit_error_tau_s)
+    d_rac = c(orbit_err.value(s_nodes - s_nodes[0], where=cand))
+    d_e = np.empty(d_rac.shape)
+    _gk.rac_to_ecef(pos_b, vel_b, valid_b & cand, d_rac, OMEGA_E_GPS, d_e)
+    del d_rac
+    dv_e = np.gradient(d_e, _NODE_S, axis=0, edge_order=2)
+    clk_err = SmoothProcess.draw(rng, n_prn, config.sat_clock_error_s, config.sat_clock_error_tau_s)
+    dc = clk_err.value(s_nodes - s_nodes[0], where=cand)
+    dcd = clk_err.rate(s_nodes - s_nodes[0], where=cand)
+    tgd_fn = getattr(constellation, "tgd", None)
+    select_fn = getattr(constellation, "select", None)
+    set_offsets = None
+    off_nodes = None
+    if select_fn is not None:
+        off_nodes, off_rows = _set_change_offsets(constellation, prns, s_nodes, week0, rows_nodes, valid_b)
+        if off_rows:
+            set_offsets = off_rows
+    if set_offsets is None:
+        table_t = _SatTable(s_nodes[0], pos_b + d_e, vel_b + dv_e, zeros, zeros, valid_b)
+    else:
+        table_t = _SatTable(s_nodes[0], pos_b + d_e - off_nodes[..., 0:3], vel_b + dv_e - off_nodes[..., 3:6],
+                            zeros, zeros, valid_b)
+    table_err = _SatTable(s_nodes[0], d_e, dv_e, dc, dcd, valid_b)
+    del pos_b, vel_b, d_e, dv_e, dc, dcd
+
+    # ---- visibility and channels (chunks of epochs) --------------------------------------
+    n_sub = max(int(round(config.rate_hz)), 1)
+    k_sub = np.unique(np.append(np.arange(0, m_ep, n_sub), m_ep - 1))
+    n_ks = k_sub.size
+    lat, lon, h = ecef_to_geodetic(pos_rx)
+    # the sub-grid's elevations where a satellite may be visible (near a candidate node),
+    # else below the mask (-10 rad) and v_sub False
+    gi = np.clip(np.floor((s_rx[k_sub] - 0.075 - table_t.s0) / _NODE_S).astype(np.int64), 0, s_nodes.size - 2)
+    cand_sub = c(_dilate(cand_base, 1)[gi])
+    del cand_base
+    el_sub = np.full((n_ks, n_prn), -10.0)
+    v_sub = np.empty((n_ks, n_prn), dtype=bool)
+    los_sub = np.empty((int(np.count_nonzero(cand_sub)), 3))
+    n_c = _gk.sub_grid_los(k_sub, cand_sub, float(table_t.s0), float(_NODE_S), table_t.pos, table_t.vel,
+                           table_t.valid, s_rx, pos_rx, lat, lon, OMEGA_E_GPS, 0.075, v_sub, los_sub)
+    el_sub[cand_sub] = np.arctan2(los_sub[:n_c, 1], np.hypot(los_sub[:n_c, 0], los_sub[:n_c, 2]))
+    del los_sub, cand_sub, gi
+    pidx = np.empty((m_ep, n_ch), dtype=np.int64)
+    current = np.full(n_ch, -1, dtype=np.int64)
+    prev_vis = None
+    vis = np.empty((_CHUNK_ROWS, n_prn), dtype=bool)
+    el_all = np.empty((_CHUNK_ROWS, n_prn))
+    for a in range(0, m_ep, _CHUNK_ROWS):
+        b = min(a + _CHUNK_ROWS, m_ep)
+        ks = np.arange(a, b)
+        j = np.clip(np.searchsorted(k_sub, ks, side="right") - 1, 0, n_ks - 2)
+        _gk.visibility(ks, k_sub, j, el_sub, v_sub, float(config.elevation_mask_rad), vis, el_all)
+        current = _assign_chunk(vis[: b - a], el_all[: b - a], current, prev_vis, pidx[a:b])
+        prev_vis = vis[b - a - 1].copy()
+    del el_sub, v_sub, vis, el_all
+
+    # ---- draws, in the order of _simulate_reference --------------------------------------
+    clock = simulate_oscillator(
+        m_ep + 1,
+        dt,
+        config.oscillator,
+        rng,
+        bias0=config.clock_bias0_sigma_s * rng.standard_normal(),
+        drift0=config.clock_drift0_sigma * rng.standard_normal(),
+    )
+    b_r = clock.bias_s[1:]
+    rcv_rate_mps = C_LIGHT * np.diff(clock.bias_s) / dt
+    alpha = np.asarray(getattr(constellation, "iono_alpha", np.full(4, np.nan)), dtype=float)
+    beta = np.asarray(getattr(constellation, "iono_beta", np.full(4, np.nan)), dtype=float)
+    if not (np.all(np.isfinite(alpha)) and np.all(np.isfinite(beta))):
+        alpha, beta = np.array(config.klobuchar_alpha), np.array(config.klobuchar_beta)
+    iono_field = SmoothField.draw(rng, config.iono_residual, config.iono_length_m, config.iono_tau_s)
+    tropo_field = SmoothField.draw(rng, config.tropo_residual_m, config.tropo_length_m, config.tropo_tau_s)
+    tropo_zen_res = tropo_field.value(pos_rx, t_ep) * np.exp(-np.maximum(h, 0.0) / config.tropo_scale_height_m)
+    zhd, zwd = tropo_zenith_m(lat, h)
+    tropo_zen = zhd + zwd
+    p_gather = np.maximum(pidx, 0)
+
+    def mp_units():
+        out = []
+        for _ in range(2):
+            stream = GaussMarkovStream(rng, n_prn, config.multipath_tau_s, dt)
+            units = np.empty((m_ep, n_ch))
+            buf = np.empty((_CHUNK_ROWS, n_prn))
+            for a in range(0, m_ep, _CHUNK_ROWS):
+                b = min(a + _CHUNK_ROWS, m_ep)
+                z = stream.next(b - a, buf[: b - a])
+                _gk.gather_columns(z, p_gather[a:b], units[a:b])
+            out.append(units)
+        return out
+
+    freqs = [(F_L1, 0.0)] + ([(F_L2, config.l2_power_offset_db)] if config.dual_frequency else [])
+    draws = []
+    for freq_hz, _ in freqs:
+        mpc, mpp = mp_units()
+        u_dll = gauss_markov_unit(rng, m_ep, n_ch, 1.0 / (4.0 * config.dll_bandwidth_hz), dt)
+        u_pll = gauss_markov_unit(rng, m_ep + 1, n_ch, 1.0 / (4.0 * config.pll_bandwidth_hz), dt)
+        u_fll = gauss_markov_unit(rng, m_ep, n_ch, 1.0 / (4.0 * config.fll_bandwidth_hz), dt)
+        rnd = rng.random((m_ep, n_ch))
+        mag = rng.geometric(0.5, (m_ep, n_ch)) * rng.choice(np.array([-1, 1]), (m_ep, n_ch))
+        base = rng.integers(-(2**23), 2**23, (m_ep, n_ch)).astype(float)
+        draws.append((mpc, mpp, u_dll, u_pll, u_fll, rnd, mag, base))
+    del p_gather
+
+    # ---- outputs -------------------------------------------------------------------------
+    shp, shp3 = (m_ep, n_ch), (m_ep, n_ch, 3)
+    obs_a = {k: np.empty(shp3) for k in ("sat_pos_e", "sat_vel_e")}
+    obs_a.update({k: np.empty(shp) for k in ("sat_clk_s", "sat_clk_drift", "iono_m", "tropo_m", "elevation")})
+    prn_out = np.empty(shp, dtype=np.int64)
+    epoch_modes = np.empty(m_ep, dtype=np.int64)
+    tru_a = {}
+    if keep_truth:
+        tru_a = {k: np.empty(shp3) for k in ("sat_pos_e", "sat_vel_e")}
+        tru_a.update({k: np.empty(shp) for k in ("range_m", "range_rate_mps", "sat_clk_s", "iono_m", "tropo_m",
+                                                 "shapiro_m")})
+    tgd_out = np.empty(shp) if config.dual_frequency else None
+    _OBS_F = ("cn0_rep", "mode", "pr", "phase", "prr", "sig_pr", "sig_prr", "lock")
+    _TRU_F = ("cn0", "cn0_clear", "js", "slip", "amb", "mp_code", "mp_carr", "e_code", "e_carr", "e_rate")
+    _INT_F = {"mode": np.int64, "lock": np.int64, "slip": bool}
+    f_out = []  # per frequency: the run's arrays (None: not kept), the block's scratch rows
+    for fi in range(len(freqs)):
+        kept = set(_OBS_F) - ({"mode"} if fi == 0 and not keep_truth else set())
+        kept |= set(_TRU_F) if keep_truth else set()
+        d = {k: (np.empty(shp, dtype=_INT_F.get(k, float)) if k in kept else None) for k in _OBS_F + _TRU_F}
+        blk = {k: np.empty((_BLOCK_EPOCHS, n_ch), dtype=_INT_F.get(k, float)) for k in _OBS_F + _TRU_F if k not in kept}
+        f_out.append((d, blk))
+
+    # ---- per-block work arrays and carries -----------------------------------------------
+    R = _BLOCK_EPOCHS + 1
+    w2 = {k: np.zeros((R, n_ch)) for k in (
+        "tau", "s_tx", "clk_b", "drift_b", "tgd", "clk_t", "rho", "rho_dot", "jerk_los", "iono_eps",
+        "shapiro_ratio", "el_safe", "iono_model", "tropo_model", "tropo_true", "shapiro", "slow", "range_code",
+        "gain", "cn0_clear", "sig_dll_m", "sig_pll_m", "sig_fll_mps", "sig_total")}
+    w3 = {k: np.zeros((R, n_ch, 3)) for k in ("ps_b", "vs_b", "ps_t", "vs_t", "ps_br", "vs_br", "los_n")}
+    carrier_ok = np.zeros((R, n_ch), dtype=bool)
+    same_prev = np.zeros((R, n_ch), dtype=bool)
+    slip_idx = np.empty(R * n_ch, dtype=np.int64)
+    trackers = [ChannelTracker(n_ch, dt, config.tracking) for _ in freqs]
+    carries = [(np.zeros((n_ch, 3)), np.zeros((n_ch, 5), dtype=np.int64)) for _ in freqs]
+    occ_prev = np.zeros(n_ch, dtype=bool)
+    pidx_prev = np.full(n_ch, -1, dtype=np.int64)
+    f_k, f_om, f_ph = (c(x, dtype=float) for x in (iono_field.k, iono_field.omega, iono_field.phase))
+    if f_om.shape[0] > 128:
+        raise ValueError("the ionospheric field has more than 128 terms")
+    f_c = iono_field.sigma * math.sqrt(2.0 / len(iono_field.omega))
+    shapiro_c = 2.0 * GM / C_LIGHT**2
+    r_shell = _R_EARTH_MEAN + _IONO_SHELL_M
+    ant = config.antenna
+    nan = np.nan
+    gamma = (F_L1 / F_L2) ** 2
+    l2_c = -C_LIGHT * (1.0 - gamma)
+
+    for k0 in range(0, m_ep, _BLOCK_EPOCHS):
+        k1 = min(k0 + _BLOCK_EPOCHS, m_ep)
+        k1e = min(k1 + 1, m_ep)  # one epoch more: the forward difference of the carrier rate
+        r_n, n_out = k1e - k0, k1 - k0
+        first = k0 == 0
+        W = {k: v[:r_n] for k, v in w2.items()}
+        W3 = {k: v[:r_n] for k, v in w3.items()}
+        pb = pidx[k0:k1e]
+        occ = pb >= 0
+        p = np.maximum(pb, 0)
+        _gk.light_time(float(table_t.s0), float(_NODE_S), table_t.pos, table_t.vel, p, occ, s_rx[k0:k1e],
+                       pos_rx[k0:k1e], OMEGA_E_GPS, C_LIGHT, 0.075, 3, W["tau"], W["s_tx"])
+        # the broadcast exactly at the transmit time (a set change is a jump of the broadcast)
+        qi = np.flatnonzero(occ)
+        q_prn = prns[p.reshape(-1)[qi]]
+        q_s = W["s_tx"].reshape(-1)[qi]
+        q_pos, q_vel, q_clk, q_drift, q_tgd = _transmit_state(constellation, q_prn, q_s, week0, tgd_fn)
+        _gk.scatter_broadcast(occ, c(q_pos), c(q_vel), c(q_clk), c(q_drift), c(q_tgd), W3["ps_b"], W3["vs_b"],
+                              W["clk_b"], W["drift_b"], W["tgd"])
+        sp = same_prev[:r_n]
+        sp[0] = (occ[0] & occ_prev & (pb[0] == pidx_prev)) if not first else False
+        sp[1:] = occ[1:] & occ[:-1] & (pb[1:] == pb[:-1])
+        # set-change offsets of the queries (as _simulate_reference)
+        off = np.zeros((1, 7))
+        if set_offsets is not None:
+            n_occ = int(np.count_nonzero(occ))
+            off = np.empty((n_occ, 7))
+            amb = np.empty(n_occ, dtype=np.int64)
+            n_amb = _gk.query_offsets(occ, p, W["s_tx"], float(s_nodes[0]), float(_NODE_S), rows_nodes, off_nodes,
+                                      off, amb)
+            if n_amb:
+                qi = np.flatnonzero(occ)[amb[:n_amb]]
+                rows_q = np.asarray(select_fn(prns[p.reshape(-1)[qi]], W["s_tx"].reshape(-1)[qi], np.int64(week0)))
+                off[amb[:n_amb]] = [set_offsets.get(int(r), np.zeros(7)) for r in rows_q]
+        _gk.geometry(occ, p, W["s_tx"], W["tau"], W3["ps_b"], W3["vs_b"], W["clk_b"], off, set_offsets is not None,
+                     float(table_err.s0), float(_NODE_S), table_err.pos, table_err.vel, table_err.clk,
+                     table_err.drift, pos_rx[k0:k1e], vel_rx[k0:k1e], jerk_rx[k0:k1e], lat[k0:k1e], lon[k0:k1e],
+                     t_ep[k0:k1e],
+                     OMEGA_E_GPS, C_LIGHT, r_shell**2, f_k, f_om, f_ph, f_c, W3["ps_t"], W3["vs_t"], W["clk_t"],
+                     W3["ps_br"], W3["vs_br"], W["rho"], W["rho_dot"], W["jerk_los"], W3["los_n"], W["iono_eps"],
+                     W["shapiro_ratio"])
+        los_n = W3["los_n"]
+        north, up, east = los_n[..., 0], los_n[..., 1], los_n[..., 2]
+        el = np.arctan2(up, np.hypot(north, east))
+        az = np.arctan2(east, north)  # taken modulo 2 pi in the kernel
+        el_safe = W["el_safe"]
+        np.copyto(el_safe, np.where(occ, el, 0.5 * math.pi))
+        f_obl = 1.0 + 16.0 * (0.53 - el_safe / np.pi) ** 3
+        log_ratio = np.log(W["shapiro_ratio"]) if config.shapiro else W["shapiro_ratio"]
+        iono_true = W["iono_eps"]  # the field, turned into the ionospheric truth in place
+        _gk.atmosphere(occ, el_safe, az, f_obl, log_ratio, lat[k0:k1e], lon[k0:k1e], s_rx[k0:k1e], alpha, beta,
+                       tropo_zen[k0:k1e], tropo_zen_res[k0:k1e], W["rho"], W["clk_t"], b_r[k0:k1e], C_LIGHT,
+                       shapiro_c, bool(config.shapiro), W["iono_model"], iono_true, W["tropo_model"],
+                       W["tropo_true"], W["shapiro"], W["slow"], W["range_code"])
+        low = np.exp(-el_safe / config.multipath_el0_rad)
+        before = pidx[k0 - 1:k1 - 1] if not first else np.concatenate([pb[:1], pb[:n_out - 1]])
+        new_sat = (pb[:n_out] != before) & (pb[:n_out] >= 0)  # the first epoch: False
+        for fi, (freq_hz, power_offset_db) in enumerate(freqs):
+            mpc, mpp, u_dll, u_pll, u_fll, rnd, mag, base = draws[fi]
+            d, blk = f_out[fi]
+            lam = C_LIGHT / freq_hz
+            _gk.link_budget(occ, el_safe, float(ant.zenith_dbic), float(ant.horizon_dbic), float(ant.nadir_dbic),
+                            config.signal_power_dbw + power_offset_db, float(config.noise_density_dbw_hz),
+                            float(config.implementation_loss_db), W["gain"], W["cn0_clear"])
+            if jammer is not None and (freq_hz == F_L1 or jammer.affects_l2):
+                power = config.signal_power_dbw + power_offset_db
+                js = jammer_to_signal_db(jammer, t_ep[k0:k1e], pos_rx[k0:k1e], W["gain"], power, config.antenna,
+                                         freq_hz)
+                cn0 = effective_cn0_dbhz(W["cn0_clear"], js, jammer.q_factor, CA_CHIP_RATE)
+            else:
+                js = np.full((r_n, n_ch), -np.inf)
+                cn0 = W["cn0_clear"]
+            cn0 = np.where(occ, cn0, nan)
+            ratio = dbhz_to_ratio(cn0)
+            w0 = config.pll_bandwidth_hz / 0.7845
+            _gk.jitters(occ, ratio, W["jerk_los"], float(config.dll_bandwidth_hz),
+                        float(config.correlator_spacing_chips), float(config.integration_time_s),
+                        float(config.pll_bandwidth_hz), float(config.fll_bandwidth_hz),
+                        float(config.fll_integration_time_s), 2.0, lam, _CHIP_M, 2.0 * math.pi / lam, w0**3,
+                        config.pll_other_jitter_rad**2, W["sig_dll_m"], W["sig_pll_m"], W["sig_fll_mps"],
+                        W["sig_total"], carrier_ok[:r_n])
+            mode = d["mode"][k0:k1] if d["mode"] is not None else blk["mode"][:n_out]
+            if fi == 0:
+                l1_mode = mode
+            trackers[fi].step(cn0[:n_out], carrier_ok[:n_out], new_sat, mode)
+            carry_f, carry_i = carries[fi]
+            n_slip = _gk.slip_candidates(n_out, occ, mode, first, carry_i[:, 0], slip_idx)
+            sig = W["sig_total"].reshape(-1)[slip_idx[:n_slip]]
+            t_slip = costas_mean_time_to_slip(np.nan_to_num(sig, nan=1.0), config.pll_bandwidth_hz)
+            hazard = config.slip_rate_hz + config.forced_slip_scale / t_slip
+            p_slip = c(-np.expm1(-hazard * dt))
+            if fi == 0:
+                iono_code, slow_f = iono_true, W["slow"]
+            else:
+                iono_code, slow_f = gamma * iono_true, W["slow"] + l2_c * W["tgd"]
+            o = {k: (d[k][k0:k1] if d[k] is not None else blk[k][:n_out]) for k in _OBS_F + _TRU_F}
+            _gk.measurements(n_out, occ, mode, first, sp, cn0, W["cn0_clear"], js, W["sig_dll_m"], W["sig_pll_m"],
+                             W["sig_fll_mps"], low, W["range_code"], slow_f, iono_code, W["rho_dot"],
+                             rcv_rate_mps[k0:k1e], u_dll[k0:k1e], u_pll[k0:k1 + 1], u_fll[k0:k1e], mpc[k0:k1e],
+                             mpp[k0:k1e], float(config.multipath_code_floor_m), float(config.multipath_code_amp_m),
+                             float(config.multipath_carrier_floor_m), float(config.multipath_carrier_amp_m),
+                             slip_idx, n_slip, p_slip, rnd[k0:k1e], mag[k0:k1e], base[k0:k1e], k0, lam, dt,
+                             carry_f, carry_i, o["cn0"], o["cn0_rep"], o["cn0_clear"], o["js"], o["mode"], o["pr"],
+                             o["phase"], o["prr"], o["sig_pr"], o["sig_prr"], o["lock"], o["slip"], o["amb"],
+                             o["mp_code"], o["mp_carr"], o["e_code"], o["e_carr"], o["e_rate"])
+        # ---- the block's observations (and truth) ---------------------------------------
+        _gk.block_observations(n_out, occ, prns, p, W3["ps_br"], W3["vs_br"], W["clk_b"], W["drift_b"],
+                               W["iono_model"], W["tropo_model"], el, W["tgd"], l1_mode,
+                               int(config.tracking.min_channels), prn_out[k0:k1], obs_a["sat_pos_e"][k0:k1],
+                               obs_a["sat_vel_e"][k0:k1], obs_a["sat_clk_s"][k0:k1], obs_a["sat_clk_drift"][k0:k1],
+                               obs_a["iono_m"][k0:k1], obs_a["tropo_m"][k0:k1], obs_a["elevation"][k0:k1],
+                               tgd_out[k0:k1] if tgd_out is not None else W["tgd"], tgd_out is not None,
+                               epoch_modes[k0:k1])
+        if keep_truth:
+            _gk.block_truth(n_out, occ, W["rho"], W["rho_dot"], W3["ps_t"], W3["vs_t"], W["clk_t"], iono_true,
+                            W["tropo_true"], W["shapiro"], *(tru_a[k][k0:k1] for k in (
+                                "range_m", "range_rate_mps", "sat_pos_e", "sat_vel_e", "sat_clk_s", "iono_m",
+                                "tropo_m", "shapiro_m")))
+        occ_prev = occ[n_out - 1].copy()
+        pidx_prev = pb[n_out - 1].copy()
+
+    l1 = f_out[0][0]
+    obs = GnssObservations(
+        t=t_ep.copy(),
+        prn=prn_out,
+        sat_pos_e=obs_a["sat_pos_e"],
+        sat_vel_e=obs_a["sat_vel_e"],
+        sat_clk_s=obs_a["sat_clk_s"],
+        sat_clk_drift=obs_a["sat_clk_drift"],
+        iono_m=obs_a["iono_m"],
+        tropo_m=obs_a["tropo_m"],
+        elevation=obs_a["elevation"],
+        pseudorange_m=l1["pr"],
+        pseudorange_rate_mps=l1["prr"],
+        carrier_phase_cyc=l1["phase"],
+        cn0_dbhz=l1["cn0_rep"],
+        sigma_pr_m=l1["sig_pr"],
+        sigma_prr_mps=l1["sig_prr"],
+        lock_count=l1["lock"],
+        mode=epoch_modes,
+    )
+    l2_obs = None
+    if config.dual_frequency:
+        l2 = f_out[1][0]
+        l2_obs = GnssL2Observations(
+            pseudorange_m=l2["pr"],
+            pseudorange_rate_mps=l2["prr"],
+            carrier_phase_cyc=l2["phase"],
+            cn0_dbhz=l2["cn0_rep"],
+            sigma_pr_m=l2["sig_pr"],
+            sigma_prr_mps=l2["sig_prr"],
+            lock_count=l2["lock"],
+            channel_mode=l2["mode"],
+            tgd_s=tgd_out,
+        )
+    if not keep_truth:
+        return GnssSimulation(obs, None, l2_obs)
+    truth = GnssTruth(
+        t=t_ep.copy(),
+        prn=prn_out,
+        range_m=tru_a["range_m"],
+        range_rate_mps=tru_a["range_rate_mps"],
+        sat_pos_e=tru_a["sat_pos_e"],
+        sat_vel_e=tru_a["sat_vel_e"],
+        sat_clk_s=tru_a["sat_clk_s"],
+        rcv_clock_bias_s=b_r,
+        rcv_clock_drift=clock.drift[1:],
+        iono_m=tru_a["iono_m"],
+        tropo_m=tru_a["tropo_m"],
+        shapiro_m=tru_a["shapiro_m"],
         multipath_code_m=l1["mp_code"],
         multipath_carrier_m=l1["mp_carr"],
         noise_code_m=l1["e_code"],

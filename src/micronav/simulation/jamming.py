@@ -58,6 +58,7 @@ import numpy as np
 from micronav.core.earth import C_n_e, ecef_to_geodetic
 from micronav.core.units import C_LIGHT
 from micronav.gnss.models import F_L1
+from micronav.simulation import _gnss_kernels as _gk
 
 __all__ = [
     "MODE_FULL",
@@ -71,6 +72,8 @@ __all__ = [
     "effective_cn0_dbhz",
     "jammer_to_signal_db",
     "track_channels",
+    "track_channels_reference",
+    "ChannelTracker",
     "epoch_mode",
 ]
 
@@ -253,8 +256,46 @@ class TrackingConfig:
             raise ValueError(f"tracking.min_channels must be >= 1, got {self.min_channels!r}")
 
 
+def _tracking_thresholds(dt: float, cfg: TrackingConfig):
+    """(dll, pll, dll_good, pll_good, n_code, n_carr) of the state machine, as
+    :func:`track_channels_reference` forms them."""
+    n_code = int(math.ceil(cfg.code_reacq_s / dt - 1e-9))
+    n_carr = int(math.ceil(cfg.carrier_reacq_s / dt - 1e-9))
+    return (float(cfg.dll_threshold_dbhz), float(cfg.pll_threshold_dbhz),
+            float(cfg.dll_threshold_dbhz + cfg.hysteresis_db), float(cfg.pll_threshold_dbhz + cfg.hysteresis_db),
+            n_code, n_carr)
+
+
+class ChannelTracker:
+    """:func:`track_channels` a block of epochs at a time: ``step(cn0, carrier_ok, new_sat)``
+    gives the modes of the next rows, the state machine carried over from the previous call
+    (the same modes as one call over the whole run)."""
+
+    def __init__(self, n_ch: int, dt: float, cfg: TrackingConfig):
+        self.thresholds = _tracking_thresholds(dt, cfg)
+        self.state = np.zeros(n_ch, dtype=np.int64)
+        self.run_code = np.zeros(n_ch, dtype=np.int64)
+        self.run_carr = np.zeros(n_ch, dtype=np.int64)
+        self.first = True
+
+    def step(self, cn0_dbhz, carrier_ok, new_sat, out=None) -> np.ndarray:
+        c = np.nan_to_num(np.asarray(cn0_dbhz, dtype=float), nan=-np.inf)
+        if out is None:
+            out = np.empty(c.shape, dtype=np.int64)
+        if c.shape[0] == 0:
+            return out
+        _gk.track_channels(np.ascontiguousarray(c), np.ascontiguousarray(carrier_ok, dtype=bool),
+                           np.ascontiguousarray(new_sat, dtype=bool), *self.thresholds, self.first, self.state,
+                           self.run_code, self.run_carr, out)
+        self.first = False
+        return out
+
+
 def track_channels(cn0_dbhz, carrier_ok, new_sat, dt: float, cfg: TrackingConfig) -> np.ndarray:
     """Per-channel tracking mode over the run (the state machine of the module docstring).
+
+    A numba kernel (:class:`ChannelTracker`; the operations of
+    :func:`track_channels_reference`, the same modes).
 
     Parameters
     ----------
@@ -273,6 +314,16 @@ def track_channels(cn0_dbhz, carrier_ok, new_sat, dt: float, cfg: TrackingConfig
     ndarray (M, S) int
         Mode per channel (2 for an empty channel).
     """
+    cn0 = np.asarray(cn0_dbhz, dtype=float)
+    m_ep, n_ch = cn0.shape
+    out = np.full((m_ep, n_ch), MODE_NO_TRACK, dtype=np.int64)
+    if m_ep == 0:
+        return out
+    return ChannelTracker(n_ch, dt, cfg).step(cn0, carrier_ok, new_sat, out)
+
+
+def track_channels_reference(cn0_dbhz, carrier_ok, new_sat, dt: float, cfg: TrackingConfig) -> np.ndarray:
+    """:func:`track_channels` in plain numpy (the reference of the kernel)."""
     cn0 = np.asarray(cn0_dbhz, dtype=float)
     carrier_ok = np.asarray(carrier_ok, dtype=bool)
     new_sat = np.asarray(new_sat, dtype=bool)
