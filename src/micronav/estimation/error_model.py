@@ -107,8 +107,8 @@ def noise_density(vrw, arw):
     """Continuous white-noise spectral density Qc (6x6) for xi = (w_g, w_a) from the angle
     random walk ``arw`` (rad/sqrt(s)) and velocity random walk ``vrw`` (m/s/sqrt(s)); scalars or (3,)."""
     q = np.zeros(NL.n)
-    q[NL.wg] = np.broadcast_to(np.asarray(arw, dtype=float) ** 2, 3)
-    q[NL.wa] = np.broadcast_to(np.asarray(vrw, dtype=float) ** 2, 3)
+    q[NL.wg] = np.asarray(arw, dtype=float) ** 2  # a scalar or (3,), broadcast
+    q[NL.wa] = np.asarray(vrw, dtype=float) ** 2
     return np.diag(q)
 
 
@@ -122,21 +122,28 @@ def propagate(frame: EarthFixedFrame, nav: NavSolution, Qc, step: int = 20,
 
     A numba kernel over the nodes (:func:`._session_kernels.propagate_nodes`): the same
     operations as :func:`propagate_reference` (the plain numpy loop: :func:`system_matrices`,
-    :func:`discretize`) with the products by the zeros of F left out and the Taylor series of
-    every node interval advanced together (SIMD); equal bit for bit.
+    :func:`discretize`), equal bit for bit: the products by the zeros of Van Loan's matrix
+    left out, the Taylor series of every node interval summed together (SIMD), each row of
+    it stopped at the order after which its remaining terms provably round away, and the
+    divisions by the orders formed exactly without a division. The gravity gradient is a
+    kernel too (:func:`._session_kernels.gravity_gradient_f`, equal to the numpy line of the
+    reference).
     """
+    c = np.ascontiguousarray
     n_inc = len(nav.fsf_f)
-    nodes = np.unique(np.r_[np.arange(0, n_inc, step), n_inc])
+    nodes = np.append(np.arange(0, n_inc, step), n_inc)  # = np.unique(np.r_[...]): sorted, distinct
     Phi = np.empty((len(nodes), L.n, L.n))
     Qd = np.empty_like(Phi)
-    k_mid = len(nav.pos_f) // 2
-    Gam = frame.C_f_e @ earth.gravity_gradient_e(frame.to_e(nav.pos_f[k_mid])) @ frame.C_f_e.T
+    pos_mid_e = frame.to_e(nav.pos_f[len(nav.pos_f) // 2])
+    if _sk.HAVE_LIBM_POW:
+        Gam = np.empty((3, 3))
+        _sk.gravity_gradient_f(c(pos_mid_e, dtype=float), c(frame.C_f_e, dtype=float), Gam)
+    else:
+        Gam = c(frame.C_f_e @ earth.gravity_gradient_e(pos_mid_e) @ frame.C_f_e.T, dtype=float)
     rw_sq = np.zeros(2) if bias_rw is None else np.array([bias_rw[0] ** 2, bias_rw[1] ** 2], dtype=float)
-    _sk.propagate_nodes_batched(
-        np.ascontiguousarray(nav.t, dtype=float), np.ascontiguousarray(nav.fsf_f, dtype=float),
-        np.ascontiguousarray(nav.C_f_b, dtype=float), nodes.astype(np.int64),
-        np.ascontiguousarray(frame.omega_ie_f, dtype=float), np.ascontiguousarray(Gam, dtype=float),
-        np.ascontiguousarray(Qc, dtype=float), rw_sq, bias_rw is not None, 10, Phi, Qd,
+    _sk.propagate_nodes(
+        c(nav.t, dtype=float), c(nav.fsf_f, dtype=float), c(nav.C_f_b, dtype=float), nodes.astype(np.int64),
+        c(frame.omega_ie_f, dtype=float), Gam, c(Qc, dtype=float), rw_sq, bias_rw is not None, 10, Phi, Qd,
     )
     return ErrorPropagation(nav.t[nodes], Phi, Qd)
 

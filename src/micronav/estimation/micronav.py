@@ -13,9 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from micronav.core import _kernels as _ck
 from micronav.core import earth
-from micronav.core.rotations import rotvec_to_dcm, skew
 from micronav.core.types import ImuSamples, RadarLosObservation
 from micronav.estimation import _session_kernels as _sk
 from micronav.estimation import strapdown
@@ -96,14 +94,24 @@ class SessionSolution:
 
 def start_state(handover: Handover, lever_imu_b) -> tuple[strapdown.EarthFixedFrame, strapdown.NavState]:
     """KSK at the handed-over O(t0) and B's initial state in it (spec 6, x0 y0 z0)."""
-    pos_b_e = earth.geodetic_to_ecef(handover.lat, handover.lon, handover.h)
-    C_e_n = earth.C_n_e(handover.lat, handover.lon).T
+    pos_b_e, C_n_e = _geodetic(handover.lat, handover.lon, handover.h)
+    C_e_n = C_n_e.T
     C_e_b = C_e_n @ handover.C_n_b
     pos_o_e = pos_b_e - C_e_b @ np.asarray(lever_imu_b, dtype=float)
     lat_o, lon_o, h_o = earth.ecef_to_geodetic(pos_o_e)
-    frame = strapdown.EarthFixedFrame.ksk(float(lat_o), float(lon_o), float(h_o))
+    frame = strapdown.EarthFixedFrame(*_geodetic(float(lat_o), float(lon_o), float(h_o)))  # EarthFixedFrame.ksk
     state = strapdown.NavState(frame.from_e(pos_b_e), frame.C_f_e @ C_e_n @ handover.vel_n, frame.C_f_e @ C_e_b)
     return frame, state
+
+
+def _geodetic(lat, lon, h):
+    """(earth.geodetic_to_ecef(lat, lon, h), earth.C_n_e(lat, lon)) of one point, by a kernel
+    with numpy's operations where libm's pow can be called (equal bit for bit)."""
+    if not _sk.HAVE_LIBM_POW or not all(isinstance(x, (float, int, np.floating)) for x in (lat, lon, h)):
+        return earth.geodetic_to_ecef(lat, lon, h), earth.C_n_e(lat, lon)
+    pos_e, C_n_e = np.empty(3), np.empty((3, 3))
+    _sk.geodetic_frame(float(lat), float(lon), float(h), pos_e, C_n_e)
+    return pos_e, C_n_e
 
 
 def _omega_eb_b(nav: strapdown.NavSolution, imu: ImuSamples, U_f) -> np.ndarray:
@@ -134,17 +142,16 @@ def run_session(handover: Handover, imu: ImuSamples, lever_imu_b, lever_apc_b, l
     (the paper: one at T; empty or None: no correction, Fig. 5).
     """
     n1 = len(imu) + 1
+    c = np.ascontiguousarray
     lever_imu_b = np.asarray(lever_imu_b, dtype=float)
-    lever_b = np.broadcast_to(np.asarray(lever_apc_b, dtype=float), (n1, 3)) - lever_imu_b
-    lever_rate_b = np.broadcast_to(np.asarray(lever_apc_rate_b, dtype=float), (n1, 3))
+    lever_b = c(_per_sample(lever_apc_b, n1) - lever_imu_b)
+    lever_rate_b = c(_per_sample(lever_apc_rate_b, n1))
     frame, state0 = start_state(handover, lever_imu_b)
-    comp = strapdown.compensate(imu, handover.accel_bias_b, handover.gyro_bias_b)
+    comp = _compensate(imu, handover.accel_bias_b, handover.gyro_bias_b)
     nav = strapdown.integrate(frame, state0, comp, prev_increments)
     U = frame.omega_ie_f
     # _omega_eb_b and R_A = R_B + M^T (a - l), V_A = V_B + M^T (w x (a - l) + a_dot): a
     # numba kernel with the operations of the numpy lines it replaces (bit for bit)
-    c = np.ascontiguousarray
-    lever_b, lever_rate_b = c(lever_b), c(lever_rate_b)
     w_eb_b, pos_apc, vel_apc = np.empty((n1, 3)), np.empty((n1, 3)), np.empty((n1, 3))
     _sk.session_apc(c(comp.t, dtype=float), c(comp.dtheta_b, dtype=float), nav.C_f_b, nav.pos_f, nav.vel_f,
                     c(U, dtype=float), lever_b, lever_rate_b, w_eb_b, pos_apc, vel_apc)
@@ -152,27 +159,47 @@ def run_session(handover: Handover, imu: ImuSamples, lever_imu_b, lever_apc_b, l
     prop = propagate(frame, nav, noise_density(config.vrw, config.arw), config.node_step, config.bias_rw)
     P0 = np.asarray(handover.P, dtype=float)
     rls = None
-    dX = np.zeros((n1, L.n))
-    pos_c, vel_c, C_c = pos_apc.copy(), vel_apc.copy(), nav.C_f_b.copy()
-    if radar:
-        meas = []
-        for obs in radar:
-            k = int(np.argmin(np.abs(nav.t - obs.t)))
-            j = int(np.argmin(np.abs(prop.t - nav.t[k])))
-            if abs(prop.t[j] - obs.t) > 1e-6:
-                raise ValueError(f"radar observation at t={obs.t} is not on an error-model node")
-            ctx = RadarLosContext(nav.vel_f[k], nav.C_f_b[k], w_eb_b[k], lever_b[k], lever_rate_b[k])
-            lin = RadarLosVelocity(obs, config.attitude_coupling).linearize(ctx)
-            if lin is not None:
-                meas.append((lin, prop.Phi[j], prop.Qd[j]))
-        if meas:
-            rls = rls_initial_error(P0, meas, config.inflation)
-            dX = np.empty((n1, L.n))
-            _sk.interp_columns(c(nav.t, dtype=float), c(prop.t, dtype=float),
-                               c(propagate_errors(prop.Phi, rls.dx0), dtype=float), dX)  # = _interp_nodes
-            C_c = np.empty_like(nav.C_f_b)  # C = (I + [phi x]) C_hat = rotvec_to_dcm(dX_att) @ C_hat
-            _ck.matmul33(rotvec_to_dcm(dX[:, L.att]), nav.C_f_b, C_c)
-            pos_c, vel_c = np.empty((n1, 3)), np.empty((n1, 3))
-            _sk.session_corrected(dX, L.pos.start, L.vel.start, L.bg.start, C_c, nav.pos_f, nav.vel_f, w_eb_b,
-                                  lever_b, lever_rate_b, pos_c, vel_c)
+    meas = []
+    for obs in radar or ():
+        k = int(np.argmin(np.abs(nav.t - obs.t)))
+        j = int(np.argmin(np.abs(prop.t - nav.t[k])))
+        if abs(prop.t[j] - obs.t) > 1e-6:
+            raise ValueError(f"radar observation at t={obs.t} is not on an error-model node")
+        ctx = RadarLosContext(nav.vel_f[k], nav.C_f_b[k], w_eb_b[k], lever_b[k], lever_rate_b[k])
+        lin = RadarLosVelocity(obs, config.attitude_coupling).linearize(ctx)
+        if lin is not None:
+            meas.append((lin, prop.Phi[j], prop.Qd[j]))
+    if meas:
+        rls = rls_initial_error(P0, meas, config.inflation)
+        # dX = _interp_nodes(prop.t, propagate_errors(Phi, dx0), t); C = (I + [phi x]) C_hat =
+        # rotvec_to_dcm(dX_att) @ C_hat; the APC of the corrected B: one kernel (bit for bit)
+        dX, C_c = np.empty((n1, L.n)), np.empty_like(nav.C_f_b)
+        pos_c, vel_c = np.empty((n1, 3)), np.empty((n1, 3))
+        dX_nodes = c(propagate_errors(prop.Phi, rls.dx0), dtype=float)
+        _sk.session_correction(c(nav.t, dtype=float), c(prop.t, dtype=float), dX_nodes, L.pos.start, L.vel.start,
+                               L.att.start, L.bg.start, nav.C_f_b, nav.pos_f, nav.vel_f, w_eb_b, lever_b, lever_rate_b,
+                               dX, C_c, pos_c, vel_c)
+    else:
+        dX = np.zeros((n1, L.n))
+        pos_c, vel_c, C_c = pos_apc.copy(), vel_apc.copy(), nav.C_f_b.copy()
     return SessionSolution(nav.t, frame, nav, pos_apc, vel_apc, pos_c, vel_c, C_c, dX, prop, rls, P0)
+
+
+def _per_sample(x, n1):
+    """``np.broadcast_to(np.asarray(x, dtype=float), (n1, 3))``, the array itself when it is
+    that already."""
+    x = np.asarray(x, dtype=float)
+    return x if x.shape == (n1, 3) else np.broadcast_to(x, (n1, 3))
+
+
+def _compensate(imu: ImuSamples, accel_bias_b, gyro_bias_b) -> ImuSamples:
+    """strapdown.compensate, by a kernel for constant (3,) biases (the same operations)."""
+    ba, bg = np.asarray(accel_bias_b, dtype=float), np.asarray(gyro_bias_b, dtype=float)
+    dth, dv, t = np.asarray(imu.dtheta_b), np.asarray(imu.dvel_b), np.asarray(imu.t)
+    if not (ba.shape == bg.shape == (3,) and dth.ndim == 2 and dth.shape[1:] == (3,) and dv.shape == dth.shape
+            and t.shape == (len(dth) + 1,) and dth.dtype == dv.dtype == t.dtype == np.float64):
+        return strapdown.compensate(imu, accel_bias_b, gyro_bias_b)
+    c = np.ascontiguousarray
+    dth_c, dv_c = np.empty(dth.shape), np.empty(dv.shape)
+    _sk.compensate(c(t), c(dth), c(dv), ba, bg, dth_c, dv_c)
+    return ImuSamples(imu.t, dth_c, dv_c)
