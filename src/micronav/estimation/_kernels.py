@@ -200,6 +200,23 @@ def _mm_left_sparse(A, B, out):
                     out[i, j] += a * B[k, j]
 
 
+@njit(cache=True, inline="always")
+def _add_noise_symmetrise(out, Qd, qd_bias, n0):
+    """``out += Qd`` (core block) and the slots' ``qd_bias`` (diagonal), then
+    ``out = (out + out^T) / 2``: the end of both propagation kernels."""
+    n = out.shape[0]
+    for i in range(n0):
+        for j in range(n0):
+            out[i, j] += Qd[i, j]
+    for i in range(n0, n):
+        out[i, i] += qd_bias[i - n0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (out[i, j] + out[j, i])
+            out[i, j] = v
+            out[j, i] = v
+
+
 @njit(cache=True)
 def _propagate_kernel(P, F0, idx, grad, fsf, C_mid, dts, DT, q, q_vel_extra, q_att_extra, decay, qd_bias, out):
     n0 = F0.shape[0]
@@ -283,16 +300,7 @@ def _propagate_kernel(P, F0, idx, grad, fsf, C_mid, dts, DT, q, q_vel_extra, q_a
             out[i, j] = acc
         for j in range(n0, n):
             out[i, j] = T[i, j] * decay[j - n0]
-    for i in range(n0):
-        for j in range(n0):
-            out[i, j] += Qd[i, j]
-    for i in range(n0, n):
-        out[i, i] += qd_bias[i - n0]
-    for i in range(n):
-        for j in range(i + 1, n):
-            v = 0.5 * (out[i, j] + out[j, i])
-            out[i, j] = v
-            out[j, i] = v
+    _add_noise_symmetrise(out, Qd, qd_bias, n0)
 
 
 def propagate_covariance(P, F0, idx, grad, fsf, C_mid, dts, DT, q, q_vel_extra=0.0, q_att_extra=0.0,
@@ -1514,16 +1522,7 @@ def _propagate_struct_kernel(P, F0, grad, fsf, C_mid, dts, DT, q, q_vel_extra, q
             out[i, 15 + j] = acc
         for j in range(n0, n):
             out[i, j] = T[i, j] * decay[j - n0]
-    for i in range(n0):
-        for j in range(n0):
-            out[i, j] += Qd[i, j]
-    for i in range(n0, n):
-        out[i, i] += qd_bias[i - n0]
-    for i in range(n):
-        for j in range(i + 1, n):
-            v = 0.5 * (out[i, j] + out[j, i])
-            out[i, j] = v
-            out[j, i] = v
+    _add_noise_symmetrise(out, Qd, qd_bias, n0)
 
 
 def structure_ok(F0, idx) -> bool:
