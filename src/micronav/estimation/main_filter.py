@@ -1370,7 +1370,9 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
     filled = san.filled if np.any(san.filled) else None
     r = config.imu_per_step
     n_inc = len(imu)
-    nodes = np.unique(np.r_[np.arange(0, n_inc + 1, r), n_inc])
+    nodes = np.arange(0, n_inc + 1, r)
+    if nodes[-1] != n_inc:  # (= np.unique(np.r_[arange, n_inc]), without the sort)
+        nodes = np.append(nodes, n_inc)
     t_nodes = np.asarray(imu.t, dtype=float)[nodes]
     K = len(nodes)
 
