@@ -430,3 +430,23 @@ def test_import_boundaries():
     core = _imports(SRC / "core" / "sensor_spec.py")
     allowed = ("numpy", "micronav.core", "__future__", "math", "collections", "dataclasses", "typing")
     assert all(n.startswith(allowed) for n in core), core
+
+
+def test_history_sums_are_formed_on_read_and_the_time_axis_is_shared():
+    spec = imu_preset("paper")
+    rng = np.random.default_rng(21)
+    errors = draw_imu_errors(spec, rng)
+    ideal = level_flight_samples(3000, seed=2)
+    out, hist = simulate_imu(ideal, errors, spec, rng)
+    assert type(hist.__dict__["bias_gyro_b"]) is imu._BiasPlusPath  # not formed yet
+    np.testing.assert_array_equal(hist.bias_accel_b, errors.bias_accel_b[None, :] + hist.gm_accel_b)
+    np.testing.assert_array_equal(hist.bias_gyro_b, errors.bias_gyro_b[None, :] + hist.gm_gyro_b)
+    assert hist.bias_gyro_b is hist.bias_gyro_b  # kept once formed
+    assert hist.t is out.t and out.t is not ideal.t
+    np.testing.assert_array_equal(out.t, ideal.t)
+    given = imu.ImuErrorHistory(hist.t, hist.gm_accel_b, hist.gm_gyro_b, hist.bias_accel_b, hist.bias_gyro_b)
+    assert given.bias_accel_b is hist.bias_accel_b
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        hist.bias_accel_b = None
+    with pytest.raises(TypeError):
+        imu.ImuErrorHistory(hist.t, hist.gm_accel_b, hist.gm_gyro_b)  # the sums stay required fields

@@ -458,3 +458,294 @@ def test_epoch_jerk_kernel_matches_numpy():
         out = np.empty((k.size, 3))
         gnk.epoch_jerk(v, 0.005, k, out)
         _same(out, _epoch_jerk(v, 0.005, k))
+
+
+# ------------------------------------------------------------------------------- sessions (issue 5)
+def test_series_division_by_small_integers_is_the_quotient():
+    """sk._quot (reciprocal, exact residual, one correction) is x / j for every j of the
+    series, over the whole normal range and at the hardest points (near-exact quotients)."""
+    from numba import njit
+
+    @njit(cache=False)
+    def quot_all(x, j, out):
+        y = 1.0 / j
+        for i in range(x.shape[0]):
+            out[i] = sk._quot(x[i], j, y)
+
+    rng = np.random.default_rng(19)
+    m = rng.integers(2**52, 2**53, 200_000, dtype=np.int64).astype(float)
+    x = np.ldexp(m, rng.integers(-1000, 960, m.size)) * rng.choice([-1.0, 1.0], m.size)
+    for j in range(1, 11):
+        q = np.ldexp(rng.integers(2**52, 2**53, 50_000, dtype=np.int64).astype(float), rng.integers(-900, 900, 50_000))
+        xs = np.concatenate([x, q * j, np.nextafter(q * j, np.inf), np.nextafter(q * j, -np.inf), [0.0, 1.0, -3.0]])
+        out = np.empty_like(xs)
+        quot_all(xs, float(j), out)
+        np.testing.assert_array_equal(out, xs / j)
+
+
+@pytest.fixture(scope="module")
+def ecef_nav():
+    """A strapdown solution of 4 s in ECEF (the Earth rate has all three components), with a
+    specific force whose x part is exactly zero over the first second and z part throughout
+    (entries of M zero in some intervals, in all)."""
+    rng = np.random.default_rng(20)
+    frame = strapdown.EarthFixedFrame.ecef()
+    n, rate = 800, 200.0
+    t = np.arange(n + 1) / rate
+    pos = earth.geodetic_to_ecef(0.7, 0.3, 3000.0)
+    C = earth.C_n_e(0.7, 0.3).T @ rotations.euler_to_C_b_n(0.4, 0.02, -0.1).T
+    dth = np.tile(C.T @ frame.omega_ie_f / rate, (n, 1)) + 1e-4 * rng.standard_normal((n, 3))
+    dv = np.tile(C.T @ -frame.gravity_f(pos) / rate, (n, 1)) + 1e-3 * rng.standard_normal((n, 3))
+    imu = strapdown.ImuSamples(t, dth, dv)
+    nav = strapdown.integrate(frame, strapdown.NavState(pos, C @ np.array([150.0, 0.0, 5.0]), C), imu)
+    fsf = nav.fsf_f.copy()
+    fsf[:200, 0] = 0.0
+    fsf[:, 2] = 0.0
+    return frame, dataclasses.replace(nav, fsf_f=fsf)
+
+
+@pytest.mark.parametrize("case", ["blocks", "ecef", "no_noise", "one_sample", "no_interval"])
+def test_error_propagation_kernel_matches_numpy_structures(session_nav, ecef_nav, case):
+    """The kernel's sparsity pattern, early stops and blocks of intervals on other structures:
+    160 intervals (two blocks of lanes), the full Earth-rate pattern with exact zeros in the
+    specific force, Qc = 0 (no process noise), one-increment intervals, a single node."""
+    frame, nav = (ecef_nav if case == "ecef" else session_nav)[:2]
+    Qc = np.zeros((6, 6)) if case == "no_noise" else error_model.noise_density(np.array([1e-4, 2e-4, 3e-4]), 2e-6)
+    step, rw = {"blocks": (5, (3e-5, 2e-7)), "ecef": (20, (1e-5, 0.0)), "no_noise": (20, None),
+                "one_sample": (1, None), "no_interval": (20, None)}[case]
+    if case == "one_sample":
+        nav = dataclasses.replace(nav, t=nav.t[:31], pos_f=nav.pos_f[:31], vel_f=nav.vel_f[:31],
+                                  C_f_b=nav.C_f_b[:31], fsf_f=nav.fsf_f[:30])
+    if case == "no_interval":
+        nav = dataclasses.replace(nav, t=nav.t[:1], pos_f=nav.pos_f[:1], vel_f=nav.vel_f[:1],
+                                  C_f_b=nav.C_f_b[:1], fsf_f=nav.fsf_f[:0])
+    a = error_model.propagate(frame, nav, Qc, step, rw)
+    b = error_model.propagate_reference(frame, nav, Qc, step, rw)
+    _same(a.t, b.t)
+    assert a.Phi.shape == b.Phi.shape
+    for x, y in ((a.Phi, b.Phi), (a.Qd, b.Qd)):
+        for k in range(len(y)):
+            _same(x[k], y[k])
+
+
+def test_series_tail_bounds_dominate_the_terms(session_nav):
+    """sk._tail_bounds: the sum of |term_j| over j > J of every row, column and interval (the
+    terms of error_model.discretize's series, in numpy) is below the bound the early stop uses."""
+    frame, nav, _ = session_nav
+    n_inc = len(nav.fsf_f)
+    nodes = np.append(np.arange(0, n_inc, 20), n_inc)
+    Gam = frame.C_f_e @ earth.gravity_gradient_e(frame.to_e(nav.pos_f[len(nav.pos_f) // 2])) @ frame.C_f_e.T
+    Qc = error_model.noise_density(1e-4, 2e-6)
+    args = (nav.t, nav.fsf_f, nav.C_f_b, nodes, frame.omega_ie_f, Gam, Qc, np.array([9e-10, 4e-14]), True)
+    sidx, Mv = sk._van_loan_entries(*args)
+    nq, order = len(nodes) - 1, 10
+    m_ptr, m_col, m_slot, R, e_pat, e_unit, m_abs = sk._series_pattern(sidx, Mv, nq, order)
+    rest = sk._tail_bounds(m_abs, nq, m_ptr, m_col, m_slot, order)
+    n = 15
+    for i in range(nq):
+        M = np.zeros((30, 30))
+        s = sidx >= 0
+        M[s] = Mv[i // sk.BQ, sidx[s], i % sk.BQ]
+        M[:n, :n] *= -1.0
+        term, tails = np.eye(30), []
+        for j in range(1, order + 1):
+            term = term @ M / j
+            tails.append(np.abs(term[:, n:]))
+        tails = np.cumsum(np.array(tails[::-1]), axis=0)[::-1]  # tails[J] = sum over j > J (from J = 0)
+        for J in range(order):
+            assert np.all(tails[J] <= rest[J].T * (1.0 + 1e-12))
+
+
+def test_gravity_gradient_and_geodetic_kernels_match_numpy():
+    if not sk.HAVE_LIBM_POW:
+        pytest.skip("libm's pow is not reachable under its glibc alias")
+    rng = np.random.default_rng(21)
+    pos, C, G = np.empty(3), np.empty((3, 3)), np.empty((3, 3))
+    for _ in range(3000):
+        lat, lon, h = float(rng.uniform(-1.57, 1.57)), float(rng.uniform(-3.2, 3.2)), float(rng.uniform(-500, 2e4))
+        sk.geodetic_frame(lat, lon, h, pos, C)
+        _same(pos, earth.geodetic_to_ecef(lat, lon, h))
+        _same(C, earth.C_n_e(lat, lon))
+        p = pos + rng.normal(0.0, 3e3, 3)
+        sk.gravity_gradient_f(p, C, G)
+        _same(G, C @ earth.gravity_gradient_e(p) @ C.T, rtol=1e-13)
+
+
+def test_compensation_and_correction_kernels_match_numpy(session_nav):
+    frame, nav, imu = session_nav
+    rng = np.random.default_rng(22)
+    ba, bg = 1e-3 * rng.standard_normal(3), 1e-5 * rng.standard_normal(3)
+    dth, dv = np.empty_like(imu.dtheta_b), np.empty_like(imu.dvel_b)
+    sk.compensate(imu.t, imu.dtheta_b, imu.dvel_b, ba, bg, dth, dv)
+    ref = strapdown.compensate(imu, ba, bg)
+    _same(dth, ref.dtheta_b)
+    _same(dv, ref.dvel_b)
+    assert mn._compensate(imu, ba, np.tile(bg, (len(imu), 1))).dtheta_b.shape == dth.shape  # (N, 3): numpy path
+    n1 = len(nav.t)
+    lever, rate = np.broadcast_to(np.array([2.0, -0.8, 0.4]), (n1, 3)).copy(), 1e-3 * rng.standard_normal((n1, 3))
+    w = mn._omega_eb_b(nav, imu, frame.omega_ie_f)
+    t_nodes = nav.t[::20]
+    vals = 1e-3 * rng.standard_normal((len(t_nodes), 15))
+    vals[:, 6:9] *= 1e-2
+    vals[-3:, 6:9] = [[2e-3, 0.0, 0.0], [0.0, 0.0, 0.0], [1e-4, -3e-3, 5e-4]]  # both branches of from_rotvec
+    dX, C_c, pc, vc = np.empty((n1, 15)), np.empty_like(nav.C_f_b), np.empty((n1, 3)), np.empty((n1, 3))
+    sk.session_correction(nav.t, t_nodes, vals, 0, 3, 6, 12, nav.C_f_b, nav.pos_f, nav.vel_f, w, lever, rate,
+                          dX, C_c, pc, vc)
+    dX_ref = mn._interp_nodes(t_nodes, vals, nav.t)
+    C_ref = rotations.rotvec_to_dcm_reference(dX_ref[:, 6:9]) @ nav.C_f_b
+    _same(dX, dX_ref)
+    _same(C_c, C_ref)
+    _same(pc, nav.pos_f - dX_ref[:, 0:3] + np.einsum("kij,kj->ki", C_ref, lever))
+    _same(vc, nav.vel_f - dX_ref[:, 3:6] + np.einsum("kij,kj->ki", C_ref, np.cross(w - dX_ref[:, 12:15], lever) + rate))
+
+
+def test_interp_columns_kernel_any_order_of_x():
+    rng = np.random.default_rng(23)
+    xp = np.cumsum(rng.uniform(0.1, 1.0, 30))
+    fp = rng.standard_normal((30, 4))
+    fp[5, 1] = np.inf
+    for x in (np.sort(rng.uniform(xp[0] - 2, xp[-1] + 2, 500)), rng.uniform(xp[0] - 2, xp[-1] + 2, 500),
+              np.r_[xp, xp[::-1]]):
+        out = np.empty((len(x), 4))
+        sk.interp_columns(x, xp, fp, out)
+        _same(out, mn._interp_nodes(xp, fp, x), scale=10.0)
+
+
+# ------------------------------------------------------------------------------- truth side (issue 5, flight)
+def test_search_right_is_numpys_searchsorted():
+    rng = np.random.default_rng(30)
+    a = np.sort(np.r_[rng.uniform(0.0, 10.0, 40), [3.0, 3.0, 3.0, 0.0, 10.0]])
+    v = np.r_[rng.uniform(-1.0, 11.0, 500), a, [np.nan, -np.inf, np.inf, -0.0]]
+    from numba import njit
+
+    @njit
+    def run(a, n, v, out):
+        for i in range(v.shape[0]):
+            out[i] = nb.search_right(a, n, v[i])
+
+    for n in (0, 1, 7, len(a)):
+        out = np.empty(len(v), dtype=np.int64)
+        run(a, n, v, out)
+        np.testing.assert_array_equal(out, np.searchsorted(a[:n], v, side="right"))
+
+
+def test_lazy_fields_evaluated_on_read_match_the_numpy_state(busy_plan):
+    traj, _ = tj.generate_trajectory(busy_plan, rate_hz=100.0, chunk=50, lazy=True)
+    sched = tj._schedule(busy_plan)
+    pos = tj._Position(sched, busy_plan, float(sched.bounds[-1]))
+    tau = np.arange(len(traj.t)) / 100.0
+    ref = tj._state(sched, pos, busy_plan, tau)
+    ref["euler"][:, 0] = tj._wrap(ref["euler"][:, 0])
+    for k in ("lat", "lon", "h", "vel_n", "omega_eb_b"):
+        _same(getattr(traj, k), ref[k])
+    _same(traj.C_n_b, np.swapaxes(ref["C_b_n"], 1, 2))
+    _same(traj.pos_e, earth.geodetic_to_ecef(ref["lat"], ref["lon"], ref["h"]))
+    _same(traj.vel_e, np.einsum("...ij,...j->...i", np.swapaxes(earth.C_n_e(ref["lat"], ref["lon"]), -1, -2),
+                                ref["vel_n"]))
+    for k in tj.LAZY_FIELDS:
+        assert tj.is_deferred(traj, k)
+    for k in tj.LAZY_FIELDS:
+        _same(getattr(traj, k), ref[k])
+
+
+def test_imu_gauss_markov_kernel_matches_lfilter():
+    dt = np.full(7001, 0.005)
+    for x0, sigma, tau in (([1e-4, -2e-4, 5e-5], 3e-4, 300.0), ([0.0, 0.0, 0.0], 1e-6, 0.3), ([1.0, -1.0, 0.5], 0.0,
+                                                                                              30.0)):
+        got = imu_sim._gauss_markov_path(np.array(x0), sigma, tau, dt, np.random.default_rng(31))
+        ref = imu_sim._gauss_markov_path_reference(np.array(x0), sigma, tau, dt, np.random.default_rng(31))
+        _same(got, ref)
+    uneven = dt + np.random.default_rng(32).uniform(0.0, 1e-4, dt.size)  # the loop path: no kernel
+    _same(imu_sim._gauss_markov_path(np.ones(3), 1e-3, 3.0, uneven, np.random.default_rng(33)),
+          imu_sim._gauss_markov_path_reference(np.ones(3), 1e-3, 3.0, uneven, np.random.default_rng(33)))
+
+
+@pytest.mark.parametrize("block", [1000, 16384])
+def test_imu_noise_drawn_in_blocks_matches_one_draw(block, monkeypatch):
+    monkeypatch.setattr(imu_sim, "_NOISE_BLOCK", block)
+    rng = np.random.default_rng(34)
+    n = 4321
+    true = rng.standard_normal((n, 3)) * 1e-2
+    true[::5, 2] = 0.0
+    dt = np.full(n, 0.005) + rng.uniform(0, 1e-6, n)
+    me = rng.standard_normal((3, 3)) * 1e-4
+    bias, gm = rng.standard_normal(3) * 1e-3, rng.standard_normal((n + 1, 3)) * 1e-4
+    other, G = rng.standard_normal((n, 3)), rng.standard_normal((3, 3)) * 1e-6
+    density = 7e-7
+    got = imu_sim._corrupt_drawn(true, me, bias, gm, np.random.default_rng(35), density, dt, other, G)
+    z = np.random.default_rng(35).standard_normal((n, 3))
+    _same(got, imu_sim._corrupt(true, me, bias, gm, z * (density * np.sqrt(dt))[:, None], dt, other @ G.T))
+    plain = imu_sim._corrupt_drawn(true, 0 * me, 0 * bias, 0 * gm, None, density, dt)
+    np.testing.assert_array_equal(plain, true)
+
+
+def test_brentq_for_many_problems_matches_scipy():
+    from scipy.optimize import brentq
+
+    from micronav.simulation import sessions as ss
+
+    rng = np.random.default_rng(36)
+    m = 300
+    c = rng.uniform(-1.0, 1.0, (m, 4))
+    c[:, 3] = np.abs(c[:, 3]) + 0.5  # x**3 dominates at the ends of [-20, 20]
+    c[:5, :] = [1.0, 0.0, 0.0, 0.0]  # constant: no sign change
+    c[5] = [0.0, 1.0, 0.0, 0.0]  # a root at 0, an end of the bracket
+    a, b = np.full(m, -20.0), np.full(m, 20.0)
+    a[5] = 0.0
+
+    def f_one(x, i):
+        return ((c[i, 3] * x + c[i, 2]) * x + c[i, 1]) * x + c[i, 0]
+
+    def f(idx, x):
+        return ((c[idx, 3] * x + c[idx, 2]) * x + c[idx, 1]) * x + c[idx, 0]
+
+    ok = np.arange(5, m)
+
+    def f_ok(idx, x):  # problem idx of the subset ok
+        return f(ok[idx], x)
+
+    got = ss._brentq_all(f_ok, a[ok], b[ok], xtol=1e-9, rtol=1e-15)
+    ref = np.array([brentq(f_one, a[i], b[i], args=(i,), xtol=1e-9, rtol=1e-15) for i in ok])
+    np.testing.assert_array_equal(got, ref)  # the same IEEE operations in the same order
+    with pytest.raises(ValueError, match="different signs"):
+        ss._brentq_all(f, a, b, xtol=1e-9, rtol=1e-15)
+    with pytest.raises(RuntimeError, match="converge"):
+        ss._brentq_all(f_ok, a[ok], b[ok], xtol=1e-300, rtol=1e-15, maxiter=3)
+
+
+def test_scene_geometry_of_many_sessions_matches_one_call_each():
+    from micronav.simulation import sessions as ss
+
+    rng = np.random.default_rng(37)
+    m = 200
+    lat, lon = rng.uniform(-1.4, 1.4, m), rng.uniform(-3.1, 3.1, m)
+    apc = earth.geodetic_to_ecef(lat, lon, rng.uniform(500.0, 12000.0, m))
+    x = rng.uniform(0.1, 1.0, m)
+    got = np.empty(m)
+    nb.pow_libm(x, 3.0, got)
+    np.testing.assert_array_equal(got, [xi**3 for xi in x])  # numpy's scalar power is libm's
+    rows = ss._ecef_to_geodetic_rows(apc)
+    one = np.array([earth.ecef_to_geodetic(p) for p in apc])
+    for j in range(3):
+        _same(rows[j], one[:, j], scale=1.0 if j < 2 else 1e4)
+    track = rng.uniform(-np.pi, np.pi, m)
+    for side, dep, squint, terrain in (("right", 30 * DEG, 0.0, 0.0), ("left", 55 * DEG, 10 * DEG, 300.0)):
+        got = ss._scene_centres(apc, track, dep, squint, side, terrain)
+        ref = np.array([ss.scene_centre(apc[i], track[i], dep, squint, side, terrain) for i in range(m)])
+        _same(got, ref, scale=1e7)
+    with pytest.raises(ValueError, match="does not reach the ground"):
+        ss._scene_centres(apc, track, 0.5 * DEG)
+    with pytest.raises(ValueError, match="terrain_height"):
+        ss._scene_centres(apc, track, 30 * DEG, terrain_height=1e5)
+
+
+def test_lazy_truth_on_the_numpy_path(busy_plan, monkeypatch):
+    monkeypatch.setattr(tj._FastState, "usable", staticmethod(lambda pos: False))
+    ref, imu_ref = tj.generate_trajectory(busy_plan, rate_hz=100.0, chunk=333)
+    lazy, imu = tj.generate_trajectory(busy_plan, rate_hz=100.0, chunk=333, lazy=True)
+    assert tj.is_deferred(lazy, "f_b")
+    sub = tj.trajectory_at(lazy, slice(5, 900, 3))
+    for f in dataclasses.fields(ref):
+        np.testing.assert_array_equal(getattr(sub, f.name), getattr(ref, f.name)[5:900:3])
+        np.testing.assert_array_equal(getattr(lazy, f.name), getattr(ref, f.name))
+    np.testing.assert_array_equal(imu.dvel_b, imu_ref.dvel_b)

@@ -208,3 +208,24 @@ def test_plan_sessions_errors(flight):
         plan_sessions(traj, plan, reference="end")
     with pytest.raises(ValueError, match="duration"):
         plan_sessions(traj, plan, duration=0.0)
+
+
+@pytest.mark.parametrize("reference", ["mid", "start"])
+def test_all_sessions_at_once_equal_one_scene_centre_each(flight, reference):
+    """plan_sessions places every scene in one pass (vectorised geodesy, brentq for all
+    sessions at once): the same scene centres, bit for bit, as scene_centre per session."""
+    plan, traj, _ = flight
+    kw = dict(depression=40.0 * DEG, squint=5.0 * DEG, side="left", terrain_height=120.0)
+    sessions = plan_sessions(traj, plan, antenna=ANTENNA, lever_imu_b=LEVER_IMU, reference=reference, **kw)
+    lazy, _ = generate_trajectory(plan, RATE, t_start=T_START, lazy=True)
+    again = plan_sessions(lazy, plan, antenna=ANTENNA, lever_imu_b=LEVER_IMU, reference=reference, **kw)
+    for s, r in zip(sessions, again, strict=True):
+        k = (s.k0 + s.k1) // 2 if reference == "mid" else s.k0
+        apc, track = _apc_and_track(traj, k)
+        one = scene_centre(apc, float(track), kw["depression"], kw["squint"], kw["side"], kw["terrain_height"])
+        np.testing.assert_array_equal(s.scene_e, one)
+        np.testing.assert_array_equal(r.scene_e, s.scene_e)
+        assert (r.index, r.t0, r.T, r.k0, r.k1, r.leg) == (s.index, s.t0, s.T, s.k0, s.k1, s.leg)
+    assert plan_sessions(traj, [(T_START, T_START + 5.0)]) == []  # a leg shorter than a session
+    with pytest.raises(ValueError, match="terrain_height"):
+        plan_sessions(traj, plan, terrain_height=1e5)

@@ -353,3 +353,59 @@ def test_validation_messages():
         generate_trajectory(FlightPlan(LAT, LON, H, 50.0, 0.0, [Climb(100.0, 60.0)]))
     with pytest.raises(ValueError, match="non-positive"):
         generate_trajectory(FlightPlan(LAT, LON, H, 50.0, 0.0, [SpeedChange(-60.0)]))
+
+
+# --------------------------------------------------------------------------------------
+# the lazy truth (generate_trajectory(..., lazy=True), the pipeline's): the same values
+# --------------------------------------------------------------------------------------
+
+
+def test_lazy_truth_has_the_stored_truths_values_bit_for_bit():
+    import dataclasses
+    import pickle
+
+    from micronav.simulation.trajectory import LAZY_FIELDS, is_deferred
+
+    plan = _plan()
+    full, imu = generate_trajectory(plan, 50.0, t_start=100.0)
+    lazy, imu_l = generate_trajectory(plan, 50.0, t_start=100.0, lazy=True)
+    np.testing.assert_array_equal(imu_l.dtheta_b, imu.dtheta_b)
+    np.testing.assert_array_equal(imu_l.dvel_b, imu.dvel_b)
+    assert all(is_deferred(lazy, f) for f in LAZY_FIELDS) and not any(is_deferred(full, f) for f in LAZY_FIELDS)
+    for f in ("t", "pos_e", "vel_e", "vel_n", "lat", "lon", "h", "C_n_b", "omega_eb_b"):
+        np.testing.assert_array_equal(getattr(lazy, f), getattr(full, f))
+    np.testing.assert_array_equal(lazy.C_e_b, full.C_e_b)
+    n = len(full.t)
+    # restrictions stay deferred and evaluate to the restricted arrays
+    for k in (7, -1, n - 1, slice(3, 400, 4), slice(None, None, -5), np.array([0, 5, 5, 2]), np.arange(n) % 3 == 0):
+        sub = trajectory_at(lazy, k)
+        assert all(is_deferred(sub, f) for f in LAZY_FIELDS)
+        for f in dataclasses.fields(full):
+            np.testing.assert_array_equal(getattr(sub, f.name), np.asarray(getattr(full, f.name))[k], err_msg=f.name)
+    twice = trajectory_at(trajectory_at(lazy, slice(10, 300)), np.array([4, 0, 17]))
+    np.testing.assert_array_equal(twice.f_b, full.f_b[10:300][[4, 0, 17]])
+    # pickling keeps a deferral
+    back = pickle.loads(pickle.dumps(lazy))
+    assert is_deferred(back, "acc_n")
+    np.testing.assert_array_equal(back.acc_n, full.acc_n)
+    # the first read evaluates all of them and keeps them
+    np.testing.assert_array_equal(lazy.omega_ib_b, full.omega_ib_b)
+    assert not any(is_deferred(lazy, f) for f in LAZY_FIELDS)
+    for f in LAZY_FIELDS:
+        np.testing.assert_array_equal(getattr(lazy, f), getattr(full, f))
+    assert -np.pi <= lazy.euler[:, 0].min() and lazy.euler[:, 0].max() < np.pi
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        lazy.f_b = full.f_b
+
+
+def test_truth_does_not_depend_on_the_chunk():
+    plan = _plan()
+    ref, imu = generate_trajectory(plan, 50.0)
+    for chunk in (1, 37, 100000):
+        traj, imu_c = generate_trajectory(plan, 50.0, chunk=chunk)
+        for f in ("pos_e", "vel_e", "C_n_b", "euler", "omega_eb_b", "omega_ib_b", "f_b", "acc_n"):
+            np.testing.assert_array_equal(getattr(traj, f), getattr(ref, f))
+        np.testing.assert_array_equal(imu_c.dtheta_b, imu.dtheta_b)
+        np.testing.assert_array_equal(imu_c.dvel_b, imu.dvel_b)
+    with pytest.raises(ValueError, match="chunk"):
+        generate_trajectory(plan, 50.0, chunk=0)

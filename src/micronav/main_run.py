@@ -8,7 +8,6 @@ the estimation side sees nothing but them.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from dataclasses import dataclass
 
@@ -80,9 +79,8 @@ def _release_freed_memory() -> None:
 
 def _attitude_at(truth, k) -> np.ndarray:
     """``truth.C_e_b[k]`` (the same values) formed for the samples ``k`` only: the property
-    forms the attitude of every sample (720 001 a flight hour at 200 Hz). The attitude reads
-    ``lat``, ``lon`` and ``C_n_b`` alone, so only they are indexed."""
-    return dataclasses.replace(truth, lat=truth.lat[k], lon=truth.lon[k], C_n_b=truth.C_n_b[k]).C_e_b
+    forms the attitude of every sample (720 001 a flight hour at 200 Hz)."""
+    return traj_sim.trajectory_at(truth, k).C_e_b
 
 
 def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec, sessions, run: int = 0) -> MainRun:

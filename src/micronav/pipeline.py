@@ -100,13 +100,18 @@ def build_imu_spec(cfg: scn_mod.ImuConfig):
 
 
 def simulate_flight(scn: scn_mod.Scenario, run: int = 0):
-    """Truth of the whole flight and the measured IMU (truth side) for Monte Carlo run ``run``."""
+    """Truth of the whole flight and the measured IMU (truth side) for Monte Carlo run ``run``.
+
+    The truth is lazy (``generate_trajectory(..., lazy=True)``): its ``euler``, ``omega_nb_b``,
+    ``omega_ib_b``, ``f_b`` and ``acc_n``, which a run does not read after the IMU simulation,
+    are evaluated (the same values) only if read.
+    """
     f = scn_mod.si_flight(scn.flight)
     plan = traj_sim.mapping_flight(
         lat=f["lat"], lon=f["lon"], h=f["h"], speed=f["speed"], chi0=f["heading"],
         leg_length=f["leg"] * f["speed"], bank=f["bank"], duration=f["duration"], angle_of_attack=f["aoa"],
     )
-    truth, ideal = traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz)
+    truth, ideal = traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz, lazy=True)
     spec = build_imu_spec(scn.imu)
     rng = _rng(scn.seed, run, 0)
     errors = imu_sim.worst_case_imu_errors(spec) if scn.imu.worst_case else imu_sim.draw_imu_errors(spec, rng)

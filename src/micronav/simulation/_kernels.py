@@ -38,19 +38,46 @@ _PI = np.pi
 #: columns of the work array shared by the passes
 _V, _VD, _CHI, _CHID, _CHIDD, _FPA, _FPAD = 0, 1, 2, 3, 4, 5, 6
 _VEL, _ACC, _LAT, _LON, _H = 7, 10, 13, 14, 15
-_WEN, _X, _Y, _Z, _R2, _R = 16, 19, 20, 21, 22, 23
+_WEN, _X, _Y, _Z, _R2, _R = 16, 19, 20, 21, 22, 23  # _WEN + 2: pass C forms it (it needs w**3)
 _SL, _CL, _SO, _CO, _CC, _SC = 24, 25, 26, 27, 28, 29  # sin, cos of lat, lon and chi (computed once)
-N_WORK = 30
+_GN = 30  # normal gravity in n (pass C)
+N_WORK = 33
 
 
 @njit(cache=True, inline="always")
-def _channel(t0, t_r_a, t_h_a, p_a, before, x0, n, tau):
-    """(x, x_dot, x_ddot) of trajectory._Channel at one time (same operations)."""
+def _same_float(x, y):
+    """``x`` is ``y`` (zeros of either sign told apart, NaN never): a sine or cosine computed
+    for ``y`` is then that of ``x``. The passes reuse them along straight legs and holds."""
+    return x == y and (x != 0.0 or math.copysign(1.0, x) == math.copysign(1.0, y))
+
+
+@njit(cache=True, inline="always")
+def search_right(a, n, v):
+    """``np.searchsorted(a[:n], v, side='right')`` for sorted ``a`` without NaN (a NaN ``v``
+    goes last, as in numpy): numba's own searchsorted costs ~15 ns a call more."""
+    if v != v:
+        return n
+    lo = 0
+    hi = n
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] <= v:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, inline="always")
+def _channel_region(t0, t_r_a, t_h_a, p_a, before, x0, n, tau):
+    """(x, x_dot, x_ddot) of trajectory._Channel at one time (same operations), and an
+    interval ``[lo, hi)`` of times at which the three are the same (NaN, NaN: none known):
+    before the first element, or after the last ramp of element j until element j + 1."""
     if n == 0:
-        return 0.0 + x0, 0.0, 0.0
-    j = np.searchsorted(t0[:n], tau, side="right") - 1
+        return 0.0 + x0, 0.0, 0.0, -np.inf, np.inf
+    j = search_right(t0, n, tau) - 1
     if j < 0:
-        return x0, 0.0, 0.0
+        return x0, 0.0, 0.0, -np.inf, t0[0]
     t_r, t_h, p = t_r_a[j], t_h_a[j], p_a[j]
     s = tau - t0[j]
     w = _PI / t_r
@@ -69,35 +96,60 @@ def _channel(t0, t_r_a, t_h_a, p_a, before, x0, n, tau):
         shape = 0.5 * (1.0 + math.cos(w * u))
         dshape = -0.5 * w * math.sin(w * u)
         ish = 0.5 * t_r + t_h + 0.5 * u + math.sin(w * u) / (2.0 * w)
-    if u >= t_r:
+    lo, hi = np.nan, np.nan
+    if u >= t_r:  # past the element: so for every later time until the next one (u grows with tau)
         ish = t_r + t_h
-    return before[j] + p * ish, p * shape, p * dshape
+        lo = tau
+        hi = t0[j + 1] if j + 1 < n else np.inf
+    return before[j] + p * ish, p * shape, p * dshape, lo, hi
+
+
+@njit(cache=True, inline="always")
+def _channel(t0, t_r_a, t_h_a, p_a, before, x0, n, tau):
+    """(x, x_dot, x_ddot) of trajectory._Channel at one time (same operations)."""
+    x, xd, xdd, _, _ = _channel_region(t0, t_r_a, t_h_a, p_a, before, x0, n, tau)
+    return x, xd, xdd
 
 
 @njit(cache=True)
 def traj_pass_a(tau, ch_t0, ch_tr, ch_th, ch_p, ch_before, ch_x0, ch_n, ts, t_old, hh, y_old, ff, y0, g_turn,
-                work, q, w):
+                work, q, w, s_out):
     """Channels, velocity and acceleration in n, geodetic position (DOP853 dense output),
-    ``q = V chi_dot / g`` and ``w = sqrt(1 - e^2 sin^2 lat)`` (for the numpy pass)."""
+    the transport rate but for its north term, the ECEF position and the gravity geometry;
+    for numpy's arctan and powers between the passes ``q = V chi_dot / g``,
+    ``w = sqrt(1 - e^2 sin^2 lat)`` and ``s = z / r``."""
     n_seg = t_old.shape[0]
     n_ts = ts.shape[0]
     seg = -1
+    fpa_l, cf, sf = np.nan, 1.0, 0.0  # the last flight-path angle and its cosine and sine
+    chi_l, cc, sc = np.nan, 1.0, 0.0
+    # per channel an interval of times where its values are those kept (straight legs, holds)
+    lo0 = hi0 = lo1 = hi1 = lo2 = hi2 = np.nan
+    V = Vd = chi = chid = chidd = fpa = fpad = 0.0
     for k in range(tau.shape[0]):
         tk = tau[k]
-        V, Vd, _ = _channel(ch_t0[0], ch_tr[0], ch_th[0], ch_p[0], ch_before[0], ch_x0[0], ch_n[0], tk)
-        chi, chid, chidd = _channel(ch_t0[1], ch_tr[1], ch_th[1], ch_p[1], ch_before[1], ch_x0[1], ch_n[1], tk)
-        fpa, fpad, _ = _channel(ch_t0[2], ch_tr[2], ch_th[2], ch_p[2], ch_before[2], ch_x0[2], ch_n[2], tk)
-        cf, sf = math.cos(fpa), math.sin(fpa)
-        cc, sc = math.cos(chi), math.sin(chi)
-        wk = work[k]
-        wk[_CC], wk[_SC] = cc, sc
-        wk[_V], wk[_VD], wk[_CHI], wk[_CHID], wk[_CHIDD], wk[_FPA], wk[_FPAD] = V, Vd, chi, chid, chidd, fpa, fpad
-        wk[_VEL] = V * cf * cc
-        wk[_VEL + 1] = V * sf
-        wk[_VEL + 2] = V * cf * sc
-        wk[_ACC] = Vd * cf * cc - V * (sf * fpad * cc + cf * sc * chid)
-        wk[_ACC + 1] = Vd * sf + V * cf * fpad
-        wk[_ACC + 2] = Vd * cf * sc + V * (-sf * fpad * sc + cf * cc * chid)
+        if not (lo0 <= tk and tk < hi0):
+            V, Vd, _, lo0, hi0 = _channel_region(ch_t0[0], ch_tr[0], ch_th[0], ch_p[0], ch_before[0], ch_x0[0],
+                                                 ch_n[0], tk)
+        if not (lo1 <= tk and tk < hi1):
+            chi, chid, chidd, lo1, hi1 = _channel_region(ch_t0[1], ch_tr[1], ch_th[1], ch_p[1], ch_before[1],
+                                                         ch_x0[1], ch_n[1], tk)
+        if not (lo2 <= tk and tk < hi2):
+            fpa, fpad, _, lo2, hi2 = _channel_region(ch_t0[2], ch_tr[2], ch_th[2], ch_p[2], ch_before[2], ch_x0[2],
+                                                     ch_n[2], tk)
+        if not _same_float(fpa, fpa_l):
+            fpa_l, cf, sf = fpa, math.cos(fpa), math.sin(fpa)
+        if not _same_float(chi, chi_l):
+            chi_l, cc, sc = chi, math.cos(chi), math.sin(chi)
+        work[k, _CC], work[k, _SC] = cc, sc
+        work[k, _V], work[k, _VD], work[k, _CHI], work[k, _CHID] = V, Vd, chi, chid
+        work[k, _CHIDD], work[k, _FPA], work[k, _FPAD] = chidd, fpa, fpad
+        work[k, _VEL] = V * cf * cc
+        work[k, _VEL + 1] = V * sf
+        work[k, _VEL + 2] = V * cf * sc
+        work[k, _ACC] = Vd * cf * cc - V * (sf * fpad * cc + cf * sc * chid)
+        work[k, _ACC + 1] = Vd * sf + V * cf * fpad
+        work[k, _ACC + 2] = Vd * cf * sc + V * (-sf * fpad * sc + cf * cc * chid)
         q[k] = V * chid / g_turn
         # position: piecewise DOP853 dense output (scipy's Dop853DenseOutput._call_impl);
         # the segment is searchsorted(ts, tau, 'right') - 1, found from the previous one
@@ -107,7 +159,7 @@ def traj_pass_a(tau, ch_t0, ch_tr, ch_th, ch_p, ch_before, ch_x0, ch_n, ts, t_ol
         elif seg >= 0 and seg + 2 < n_ts and ts[seg + 1] <= tk and tk < ts[seg + 2]:
             seg += 1
         else:
-            seg = np.searchsorted(ts, tk, side="right") - 1
+            seg = search_right(ts, n_ts, tk) - 1
         iseg = seg
         if iseg < 0:
             iseg = 0
@@ -123,157 +175,226 @@ def traj_pass_a(tau, ch_t0, ch_tr, ch_th, ch_p, ch_before, ch_x0, ch_n, ts, t_ol
                 else:
                     y *= 1 - x
             y += y_old[iseg, c]
-            wk[_LAT + c] = y + y0[c]
-        s = math.sin(wk[_LAT])
-        wk[_SL] = s
-        w[k] = math.sqrt(1.0 - _E2 * (s * s))
-
-
-@njit(cache=True)
-def traj_pass_b(work, w, w3, s_out):
-    """Transport rate, ECEF position and the gravity geometry up to ``s = z / r``."""
-    for k in range(work.shape[0]):
-        wk = work[k]
-        lat, lon, h = wk[_LAT], wk[_LON], wk[_H]
-        m = _A_ONE_M_E2 / w3[k]
-        n = _A / w[k]
-        sl = wk[_SL]
+            work[k, _LAT + c] = y + y0[c]
+    # the geometry in a second loop: two shorter chains of dependent operations per point
+    # keep more points in flight than one long one (the same operations)
+    for k in range(tau.shape[0]):
+        lat, lon, h = work[k, _LAT], work[k, _LON], work[k, _H]
+        sl = math.sin(lat)
+        work[k, _SL] = sl
+        wq = math.sqrt(1.0 - _E2 * (sl * sl))
+        w[k] = wq
+        # transport rate (but its lat_dot, which needs numpy's w**3: pass C), ECEF position
+        # and the gravity geometry up to s = z / r
+        n = _A / wq
         cl = math.cos(lat)
         co, so = math.cos(lon), math.sin(lon)
-        wk[_CL], wk[_CO], wk[_SO] = cl, co, so
-        lat_dot = wk[_VEL] / (m + h)
-        lon_dot = wk[_VEL + 2] / ((n + h) * cl)
-        wk[_WEN] = lon_dot * cl
-        wk[_WEN + 1] = lon_dot * sl
-        wk[_WEN + 2] = -lat_dot
+        work[k, _CL], work[k, _CO], work[k, _SO] = cl, co, so
+        lon_dot = work[k, _VEL + 2] / ((n + h) * cl)
+        work[k, _WEN] = lon_dot * cl
+        work[k, _WEN + 1] = lon_dot * sl
         x = (n + h) * cl * co
         y = (n + h) * cl * so
         z = (n * _ONE_M_E2 + h) * sl
         r2 = x * x + y * y + z * z
         r = math.sqrt(r2)
-        wk[_X], wk[_Y], wk[_Z], wk[_R2], wk[_R] = x, y, z, r2, r
+        work[k, _X], work[k, _Y], work[k, _Z], work[k, _R2], work[k, _R] = x, y, z, r2, r
         s_out[k] = z / r
 
 
+@njit(cache=True, inline="always")
+def _mm3(a00, a01, a02, a10, a11, a12, a20, a21, a22, b00, b01, b02, b10, b11, b12, b20, b21, b22):
+    """The 3x3 product ``A @ B`` as numpy's matmul forms it (FMA chains, row-major 9-tuple)."""
+    return (dot3_fma(a00, a01, a02, b00, b10, b20), dot3_fma(a00, a01, a02, b01, b11, b21),
+            dot3_fma(a00, a01, a02, b02, b12, b22),
+            dot3_fma(a10, a11, a12, b00, b10, b20), dot3_fma(a10, a11, a12, b01, b11, b21),
+            dot3_fma(a10, a11, a12, b02, b12, b22),
+            dot3_fma(a20, a21, a22, b00, b10, b20), dot3_fma(a20, a21, a22, b01, b11, b21),
+            dot3_fma(a20, a21, a22, b02, b12, b22))
+
+
+@njit(cache=True, inline="always")
+def _attitude_c(work, k, cg, sg, ct, st, aoa, g_turn):
+    """Pass C's attitude at one point (trajectory._state): C_b_n (9, row-major) and omega_nb_b
+    (3); ``cg, sg, ct, st`` the cosine and sine of the bank ``gamma`` (numpy's arctan) and of
+    ``theta``. A function of the channels and ``gamma`` only."""
+    V, Vd, chid, chidd, fpad = work[k, _V], work[k, _VD], work[k, _CHID], work[k, _CHIDD], work[k, _FPAD]
+    q = V * chid / g_turn
+    bank_d = (Vd * chid + V * chidd) / g_turn / (1.0 + q * q)
+    # C_b_n = R_x(gamma) @ R_z(theta) @ R_y(psi), matmul as FMA chains
+    c, sn = cg, sg
+    x00, x01, x02, x10, x11, x12, x20, x21, x22 = 1.0, 0.0, 0.0, 0.0, c, sn, 0.0, -sn, c
+    c, sn = ct, st
+    z00, z01, z02, z10, z11, z12, z20, z21, z22 = c, sn, 0.0, -sn, c, 0.0, 0.0, 0.0, 1.0
+    c, sn = work[k, _CC], -work[k, _SC]  # cos(-chi) = cos(chi), sin(-chi) = -sin(chi) exactly in libm
+    y00, y01, y02, y10, y11, y12, y20, y21, y22 = c, 0.0, -sn, 0.0, 1.0, 0.0, sn, 0.0, c
+    p00, p01, p02, p10, p11, p12, p20, p21, p22 = _mm3(x00, x01, x02, x10, x11, x12, x20, x21, x22,
+                                                       z00, z01, z02, z10, z11, z12, z20, z21, z22)
+    c00, c01, c02, c10, c11, c12, c20, c21, c22 = _mm3(p00, p01, p02, p10, p11, p12, p20, p21, p22,
+                                                       y00, y01, y02, y10, y11, y12, y20, y21, y22)
+    # omega_nb_b (rotations.euler_rates_to_omega_nb_b): P = R_x(gamma) @ R_z(theta)
+    psi_dot, theta_dot, gamma_dot = -chid, fpad, bank_d
+    td, pd = theta_dot + 0.0, psi_dot + 0.0
+    nb0 = ((gamma_dot + 0.0) + dot3_einsum(x00, x01, x02, 0.0, 0.0, td)) + dot3_einsum(p00, p01, p02, 0.0, pd, 0.0)
+    nb1 = (0.0 + dot3_einsum(x10, x11, x12, 0.0, 0.0, td)) + dot3_einsum(p10, p11, p12, 0.0, pd, 0.0)
+    nb2 = (0.0 + dot3_einsum(x20, x21, x22, 0.0, 0.0, td)) + dot3_einsum(p20, p21, p22, 0.0, pd, 0.0)
+    return c00, c01, c02, c10, c11, c12, c20, c21, c22, nb0, nb1, nb2
+
+
+@njit(cache=True, inline="always")
+def _gravity_c(work, k, w3k, sk, s3k, s4k):
+    """Pass C's gravity at one point: the north term of the transport rate (``w3k`` numpy's
+    ``w**3``: the meridian radius) and the normal gravity in n (earth.gravity_n; ``sk, s3k,
+    s4k`` its ``s = z / r`` and numpy's powers of it), into the work row."""
+    m = _A_ONE_M_E2 / w3k
+    lat_dot = work[k, _VEL] / (m + work[k, _H])
+    work[k, _WEN + 2] = -lat_dot
+    cl, sl = work[k, _CL], work[k, _SL]
+    co, so = work[k, _CO], work[k, _SO]
+    x, y, z, r2, r = work[k, _X], work[k, _Y], work[k, _Z], work[k, _R2], work[k, _R]
+    ar2 = (_A / r) * (_A / r)
+    p2 = 0.5 * (3.0 * sk * sk - 1.0)
+    p4 = (35.0 * s4k - 30.0 * sk * sk + 3.0) / 8.0
+    dp2 = 3.0 * sk
+    dp4 = (140.0 * s3k - 60.0 * sk) / 8.0
+    gm_r2 = _GM / r2
+    dv_dr = gm_r2 * (-1.0 + _3J2 * ar2 * p2 + _5J4 * ar2 * ar2 * p4)
+    dv_ds = -gm_r2 * (_J2 * ar2 * dp2 + _J4 * ar2 * ar2 * dp4)
+    ge0 = dv_dr * x / r + dv_ds * (-x * z / r2) + _W2 * x
+    ge1 = dv_dr * y / r + dv_ds * (-y * z / r2) + _W2 * y
+    ge2 = dv_dr * z / r + dv_ds * (1.0 - z * z / r2)
+    work[k, _GN] = dot3_einsum(-sl * co, -sl * so, cl + 0.0, ge0, ge1, ge2)
+    work[k, _GN + 1] = dot3_einsum(cl * co, cl * so, sl + 0.0, ge0, ge1, ge2)
+    work[k, _GN + 2] = dot3_einsum(-so + 0.0, co + 0.0, 0.0, ge0, ge1, ge2)
+
+
+@njit(cache=True, inline="always")
+def _rates_c(work, k, c00, c01, c02, c10, c11, c12, c20, c21, c22, nb0, nb1, nb2):
+    """Pass C's rates and force at one point (trajectory._state): omega_eb_b, omega_ib_b and
+    f_b (3 each) from the attitude of :func:`_attitude_c` and the work row of
+    :func:`_gravity_c`."""
+    cl, sl = work[k, _CL], work[k, _SL]
+    ie0 = _OMEGA_E * cl
+    ie1 = _OMEGA_E * sl
+    ie2 = _OMEGA_E * 0.0
+    en0, en1, en2 = work[k, _WEN], work[k, _WEN + 1], work[k, _WEN + 2]
+    gn0, gn1, gn2 = work[k, _GN], work[k, _GN + 1], work[k, _GN + 2]
+    # body rates
+    eb0 = nb0 + dot3_einsum(c00, c01, c02, en0, en1, en2)
+    eb1 = nb1 + dot3_einsum(c10, c11, c12, en0, en1, en2)
+    eb2 = nb2 + dot3_einsum(c20, c21, c22, en0, en1, en2)
+    ib0 = eb0 + dot3_einsum(c00, c01, c02, ie0, ie1, ie2)
+    ib1 = eb1 + dot3_einsum(c10, c11, c12, ie0, ie1, ie2)
+    ib2 = eb2 + dot3_einsum(c20, c21, c22, ie0, ie1, ie2)
+    # specific force f_n = acc_n + (2 w_ie + w_en) x vel_n - g_n, f_b = C_b_n f_n
+    a0, a1, a2 = 2.0 * ie0 + en0, 2.0 * ie1 + en1, 2.0 * ie2 + en2
+    v0, v1, v2 = work[k, _VEL], work[k, _VEL + 1], work[k, _VEL + 2]
+    fn0 = work[k, _ACC] + (a1 * v2 - a2 * v1) - gn0
+    fn1 = work[k, _ACC + 1] + (a2 * v0 - a0 * v2) - gn1
+    fn2 = work[k, _ACC + 2] + (a0 * v1 - a1 * v0) - gn2
+    f0 = dot3_einsum(c00, c01, c02, fn0, fn1, fn2)
+    f1 = dot3_einsum(c10, c11, c12, fn0, fn1, fn2)
+    f2 = dot3_einsum(c20, c21, c22, fn0, fn1, fn2)
+    return eb0, eb1, eb2, ib0, ib1, ib2, f0, f1, f2
+
+
 @njit(cache=True)
-def traj_pass_c(work, bank, s, s3, s4, aoa, g_turn, lat_o, lon_o, h_o, vel_o, acc_o, C_o, euler_o, w_nb_o, w_eb_o,
-                w_ib_o, f_o):
-    """Gravity, attitude, body rates and specific force (trajectory._state)."""
-    Rx = np.empty((3, 3))
-    Rz = np.empty((3, 3))
-    Ry = np.empty((3, 3))
-    P = np.empty((3, 3))
-    C = np.empty((3, 3))
-    Cne = np.empty((3, 3))
-    ge = np.empty(3)
-    gn = np.empty(3)
-    wie = np.empty(3)
-    wen = np.empty(3)
-    vel = np.empty(3)
-    a = np.empty(3)
-    fn = np.empty(3)
+def traj_pass_c(work, bank, w3, s, s3, s4, aoa, g_turn, lat_o, lon_o, h_o, vel_o, acc_o, C_o, euler_o, w_nb_o,
+                w_eb_o, w_ib_o, f_o):
+    """Gravity, attitude, body rates and specific force (trajectory._state) at every point."""
+    traj_pass_c_points(work, bank, w3, s, s3, s4, aoa, g_turn, 1, 0, True, lat_o, lon_o, h_o, vel_o, C_o, w_eb_o,
+                       w_eb_o[:0], w_eb_o[:0], acc_o, euler_o, w_nb_o, w_ib_o, f_o, w_ib_o, f_o, False)
+
+
+@njit(cache=True)
+def traj_pass_c_points(work, bank, w3, s, s3, s4, aoa, g_turn, stride, row0, full, lat_o, lon_o, h_o, vel_o, C_o,
+                       w_eb_o, pos_o, vele_o, acc_o, euler_o, w_nb_o, w_ib_o, f_o, w_ib_p, f_p, ecef):
+    """Pass C over the points of a chunk: every point's omega_ib_b and f_b into the rows of
+    ``w_ib_p``, ``f_p``; point j with ``j % stride == 0`` is the sample ``row0 + j // stride``
+    of the ``*_o`` arrays: lat, lon, h, vel_n, C_b_n and omega_eb_b, with ``ecef`` its ECEF
+    position and velocity (``pos_o``, ``vele_o``: earth.geodetic_to_ecef and
+    C_e_n @ vel_n of the same values, by the operations of :func:`geodetic_to_ecef` and
+    :func:`ned_to_ecef_vectors`), with ``full`` also acc_n, the Euler angles (psi not
+    wrapped), omega_nb_b, omega_ib_b and f_b.
+
+    The attitude is a function of the channels and the bank alone: where they are those of
+    the previous point (straight legs, holds) it is reused, as are the sine and cosine of
+    the bank and of theta."""
+    g_l, cg, sg = np.nan, 1.0, 0.0  # the last bank and theta and their cosines and sines
+    t_l, ct, st = np.nan, 1.0, 0.0
+    # the last point's channels and bank, and its attitude
+    kV = kVd = kchi = kchid = kchidd = kfpa = kfpad = kg = np.nan
+    c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = nb0 = nb1 = nb2 = 0.0
     for k in range(work.shape[0]):
-        wk = work[k]
-        V, Vd, chi, chid, chidd, fpa, fpad = wk[_V], wk[_VD], wk[_CHI], wk[_CHID], wk[_CHIDD], wk[_FPA], wk[_FPAD]
-        lat, lon, h = wk[_LAT], wk[_LON], wk[_H]
-        for i in range(3):
-            vel[i] = wk[_VEL + i]
-            wen[i] = wk[_WEN + i]
-        q = V * chid / g_turn
+        _gravity_c(work, k, w3[k], s[k], s3[k], s4[k])  # first: its long chain starts early
         gamma = bank[k]
-        bank_d = (Vd * chid + V * chidd) / g_turn / (1.0 + q * q)
-        psi = -chi
+        V, Vd, chi, chid = work[k, _V], work[k, _VD], work[k, _CHI], work[k, _CHID]
+        chidd, fpa, fpad = work[k, _CHIDD], work[k, _FPA], work[k, _FPAD]
         theta = fpa + aoa
-        # C_b_n = R_x(gamma) @ R_z(theta) @ R_y(psi), matmul as FMA chains
-        c, sn = math.cos(gamma), math.sin(gamma)
-        Rx[0, 0], Rx[0, 1], Rx[0, 2] = 1.0, 0.0, 0.0
-        Rx[1, 0], Rx[1, 1], Rx[1, 2] = 0.0, c, sn
-        Rx[2, 0], Rx[2, 1], Rx[2, 2] = 0.0, -sn, c
-        c, sn = math.cos(theta), math.sin(theta)
-        Rz[0, 0], Rz[0, 1], Rz[0, 2] = c, sn, 0.0
-        Rz[1, 0], Rz[1, 1], Rz[1, 2] = -sn, c, 0.0
-        Rz[2, 0], Rz[2, 1], Rz[2, 2] = 0.0, 0.0, 1.0
-        c, sn = wk[_CC], -wk[_SC]  # cos(-chi) = cos(chi), sin(-chi) = -sin(chi) exactly in libm
-        Ry[0, 0], Ry[0, 1], Ry[0, 2] = c, 0.0, -sn
-        Ry[1, 0], Ry[1, 1], Ry[1, 2] = 0.0, 1.0, 0.0
-        Ry[2, 0], Ry[2, 1], Ry[2, 2] = sn, 0.0, c
-        for i in range(3):
-            for j in range(3):
-                P[i, j] = dot3_fma(Rx[i, 0], Rx[i, 1], Rx[i, 2], Rz[0, j], Rz[1, j], Rz[2, j])
-        for i in range(3):
-            for j in range(3):
-                C[i, j] = dot3_fma(P[i, 0], P[i, 1], P[i, 2], Ry[0, j], Ry[1, j], Ry[2, j])
-        # omega_nb_b (rotations.euler_rates_to_omega_nb_b): P = R_x(gamma) @ R_z(theta)
-        psi_dot, theta_dot, gamma_dot = -chid, fpad, bank_d
-        for i in range(3):
-            t1 = dot3_einsum(Rx[i, 0], Rx[i, 1], Rx[i, 2], 0.0, 0.0, theta_dot + 0.0)
-            t2 = dot3_einsum(P[i, 0], P[i, 1], P[i, 2], 0.0, psi_dot + 0.0, 0.0)
-            w0 = gamma_dot + 0.0 if i == 0 else 0.0
-            w_nb_o[k, i] = (w0 + t1) + t2
-        # Earth and transport rate, gravity (earth.gravity_n)
-        cl, sl = wk[_CL], wk[_SL]
-        co, so = wk[_CO], wk[_SO]
-        wie[0] = _OMEGA_E * cl
-        wie[1] = _OMEGA_E * sl
-        wie[2] = _OMEGA_E * 0.0
-        x, y, z, r2, r = wk[_X], wk[_Y], wk[_Z], wk[_R2], wk[_R]
-        sk = s[k]
-        ar2 = (_A / r) * (_A / r)
-        p2 = 0.5 * (3.0 * sk * sk - 1.0)
-        p4 = (35.0 * s4[k] - 30.0 * sk * sk + 3.0) / 8.0
-        dp2 = 3.0 * sk
-        dp4 = (140.0 * s3[k] - 60.0 * sk) / 8.0
-        gm_r2 = _GM / r2
-        dv_dr = gm_r2 * (-1.0 + _3J2 * ar2 * p2 + _5J4 * ar2 * ar2 * p4)
-        dv_ds = -gm_r2 * (_J2 * ar2 * dp2 + _J4 * ar2 * ar2 * dp4)
-        ge[0] = dv_dr * x / r + dv_ds * (-x * z / r2) + _W2 * x
-        ge[1] = dv_dr * y / r + dv_ds * (-y * z / r2) + _W2 * y
-        ge[2] = dv_dr * z / r + dv_ds * (1.0 - z * z / r2)
-        Cne[0, 0], Cne[0, 1], Cne[0, 2] = -sl * co, -sl * so, cl + 0.0
-        Cne[1, 0], Cne[1, 1], Cne[1, 2] = cl * co, cl * so, sl + 0.0
-        Cne[2, 0], Cne[2, 1], Cne[2, 2] = -so + 0.0, co + 0.0, 0.0
-        for i in range(3):
-            gn[i] = dot3_einsum(Cne[i, 0], Cne[i, 1], Cne[i, 2], ge[0], ge[1], ge[2])
-        # body rates
-        for i in range(3):
-            web = w_nb_o[k, i] + dot3_einsum(C[i, 0], C[i, 1], C[i, 2], wen[0], wen[1], wen[2])
-            w_eb_o[k, i] = web
-            w_ib_o[k, i] = web + dot3_einsum(C[i, 0], C[i, 1], C[i, 2], wie[0], wie[1], wie[2])
-        # specific force f_n = acc_n + (2 w_ie + w_en) x vel_n - g_n, f_b = C_b_n f_n
-        for i in range(3):
-            a[i] = 2.0 * wie[i] + wen[i]
-        fn[0] = wk[_ACC] + (a[1] * vel[2] - a[2] * vel[1]) - gn[0]
-        fn[1] = wk[_ACC + 1] + (a[2] * vel[0] - a[0] * vel[2]) - gn[1]
-        fn[2] = wk[_ACC + 2] + (a[0] * vel[1] - a[1] * vel[0]) - gn[2]
-        for i in range(3):
-            f_o[k, i] = dot3_einsum(C[i, 0], C[i, 1], C[i, 2], fn[0], fn[1], fn[2])
-        lat_o[k], lon_o[k], h_o[k] = lat, lon, h
-        for i in range(3):
-            vel_o[k, i] = vel[i]
-            acc_o[k, i] = wk[_ACC + i]
-            for j in range(3):
-                C_o[k, i, j] = C[i, j]
-        euler_o[k, 0], euler_o[k, 1], euler_o[k, 2] = psi, theta, gamma
+        if not (_same_float(gamma, kg) and _same_float(chi, kchi) and _same_float(chid, kchid)
+                and _same_float(fpa, kfpa) and _same_float(V, kV) and _same_float(Vd, kVd)
+                and _same_float(chidd, kchidd) and _same_float(fpad, kfpad)):
+            kV, kVd, kchi, kchid, kchidd, kfpa, kfpad, kg = V, Vd, chi, chid, chidd, fpa, fpad, gamma
+            if not _same_float(gamma, g_l):
+                g_l, cg, sg = gamma, math.cos(gamma), math.sin(gamma)
+            if not _same_float(theta, t_l):
+                t_l, ct, st = theta, math.cos(theta), math.sin(theta)
+            (c00, c01, c02, c10, c11, c12, c20, c21, c22,
+             nb0, nb1, nb2) = _attitude_c(work, k, cg, sg, ct, st, aoa, g_turn)
+        eb0, eb1, eb2, ib0, ib1, ib2, f0, f1, f2 = _rates_c(work, k, c00, c01, c02, c10, c11, c12, c20, c21, c22,
+                                                            nb0, nb1, nb2)
+        w_ib_p[k, 0], w_ib_p[k, 1], w_ib_p[k, 2] = ib0, ib1, ib2
+        f_p[k, 0], f_p[k, 1], f_p[k, 2] = f0, f1, f2
+        if k % stride != 0:
+            continue
+        r = row0 + k // stride
+        lat_o[r], lon_o[r], h_o[r] = work[k, _LAT], work[k, _LON], work[k, _H]
+        vel_o[r, 0], vel_o[r, 1], vel_o[r, 2] = work[k, _VEL], work[k, _VEL + 1], work[k, _VEL + 2]
+        C_o[r, 0, 0], C_o[r, 0, 1], C_o[r, 0, 2] = c00, c01, c02
+        C_o[r, 1, 0], C_o[r, 1, 1], C_o[r, 1, 2] = c10, c11, c12
+        C_o[r, 2, 0], C_o[r, 2, 1], C_o[r, 2, 2] = c20, c21, c22
+        w_eb_o[r, 0], w_eb_o[r, 1], w_eb_o[r, 2] = eb0, eb1, eb2
+        if ecef:
+            pos_o[r, 0], pos_o[r, 1], pos_o[r, 2] = work[k, _X], work[k, _Y], work[k, _Z]
+            sl, cl, so, co = work[k, _SL], work[k, _CL], work[k, _SO], work[k, _CO]
+            v0, v1, v2 = work[k, _VEL], work[k, _VEL + 1], work[k, _VEL + 2]
+            vele_o[r, 0] = -sl * co * v0 + cl * co * v1 + (-so + 0.0) * v2
+            vele_o[r, 1] = -sl * so * v0 + cl * so * v1 + (co + 0.0) * v2
+            vele_o[r, 2] = (cl + 0.0) * v0 + (sl + 0.0) * v1 + 0.0 * v2
+        if full:
+            acc_o[r, 0], acc_o[r, 1], acc_o[r, 2] = work[k, _ACC], work[k, _ACC + 1], work[k, _ACC + 2]
+            euler_o[r, 0], euler_o[r, 1], euler_o[r, 2] = -chi, theta, gamma
+            w_nb_o[r, 0], w_nb_o[r, 1], w_nb_o[r, 2] = nb0, nb1, nb2
+            w_ib_o[r, 0], w_ib_o[r, 1], w_ib_o[r, 2] = ib0, ib1, ib2
+            f_o[r, 0], f_o[r, 1], f_o[r, 2] = f0, f1, f2
 
 
 @njit(cache=True)
-def lobatto_nodes(a, b, x1, x2, out):
-    """The two interior Gauss-Lobatto nodes of every interval [a_k, b_k] (mid + half x)."""
-    for k in range(a.shape[0]):
-        half = 0.5 * (b[k] - a[k])
-        mid = 0.5 * (b[k] + a[k])
-        out[2 * k] = mid + half * x1
-        out[2 * k + 1] = mid + half * x2
+def lobatto_points(tau, k0, m, x1, x2, out):
+    """The samples ``tau[k0 .. k0 + m]`` with the two interior Gauss-Lobatto nodes ``mid +
+    half x`` of each of their m intervals between them (trajectory._increments_inner):
+    ``out`` (3 m + 1,)."""
+    for j in range(m):
+        a = tau[k0 + j]
+        b = tau[k0 + j + 1]
+        half = 0.5 * (b - a)
+        mid = 0.5 * (b + a)
+        out[3 * j] = a
+        out[3 * j + 1] = mid + half * x1
+        out[3 * j + 2] = mid + half * x2
+    out[3 * m] = tau[k0 + m]
 
 
 @njit(cache=True)
-def lobatto_increments(a, b, w_a, f_a, w_b, f_b, w_in, f_in, w0, w1, dth, dv):
-    """Lobatto integrals of omega_ib_b and f_b over [a_k, b_k] (trajectory._increments_inner)."""
-    for k in range(a.shape[0]):
-        half = 0.5 * (b[k] - a[k])
+def lobatto_point_increments(pts, w_p, f_p, w0, w1, dth, dv):
+    """The Lobatto integrals of omega_ib_b and f_b over the intervals of
+    :func:`lobatto_points` (samples at rows 3 k, nodes at 3 k + 1 and 3 k + 2), as
+    trajectory._increments_inner forms them: ``dth``, ``dv`` (m, 3)."""
+    for k in range(dth.shape[0]):
+        half = 0.5 * (pts[3 * k + 3] - pts[3 * k])
         for i in range(3):
-            dth[k, i] = half * (w0 * (w_a[k, i] + w_b[k, i]) + w1 * (w_in[2 * k, i] + w_in[2 * k + 1, i]))
-            dv[k, i] = half * (w0 * (f_a[k, i] + f_b[k, i]) + w1 * (f_in[2 * k, i] + f_in[2 * k + 1, i]))
+            dth[k, i] = half * (w0 * (w_p[3 * k, i] + w_p[3 * k + 3, i]) + w1 * (w_p[3 * k + 1, i] + w_p[3 * k + 2, i]))
+            dv[k, i] = half * (w0 * (f_p[3 * k, i] + f_p[3 * k + 3, i]) + w1 * (f_p[3 * k + 1, i] + f_p[3 * k + 2, i]))
 
 
 @njit(cache=True)
@@ -324,18 +445,23 @@ def ned_to_ecef_vectors(lat, lon, vec_n, out):
 
 
 # ------------------------------------------------------------------------------------------
-# IMU: measured = true + error, one pass (imu._corrupt)
+# IMU: measured = true + error, one pass (imu._corrupt); the Gauss-Markov recursion
 # ------------------------------------------------------------------------------------------
 
 
 @njit(cache=True)
-def imu_corrupt(true, me, use_me, bias, use_bias, gm, use_gm, z, scale, use_white, other, G, use_extra, dt, out):
+def imu_corrupt(true, me, use_me, bias, use_bias, gm, use_gm, z, scale, use_white, other, G, use_extra, dt, out,
+                density=0.0, scale_from_dt=False):
     """``imu._corrupt`` fused: the error terms (matrix error ``true @ me.T``, ``bias dt``, the
     trapezoid of the Gauss-Markov states, white noise ``z * scale``, ``other @ G.T``) summed in
-    that order, added to ``true``; elements whose error is exactly zero keep ``true``."""
+    that order, added to ``true``; elements whose error is exactly zero keep ``true``. With
+    ``scale_from_dt`` the white-noise scale is ``density * sqrt(dt)`` (numpy's
+    ``density * np.sqrt(dt)``), formed here instead of read from ``scale``."""
     for k in range(true.shape[0]):
         h = 0.5 * dt[k]
-        sc = scale[k] if use_white else 0.0
+        sc = 0.0
+        if use_white:
+            sc = density * math.sqrt(dt[k]) if scale_from_dt else scale[k]
         for i in range(3):
             first = True
             d = 0.0
@@ -362,6 +488,131 @@ def imu_corrupt(true, me, use_me, bias, use_bias, gm, use_gm, z, scale, use_whit
                 out[k, i] = true[k, i]
             else:
                 out[k, i] = true[k, i] + d
+
+
+@njit(cache=True)
+def gm_recursion(x, phi, sq):
+    """In place on ``x`` (N+1, m): row 0 the initial state x0, rows 1.. the standard normal
+    draws on entry and the Gauss-Markov states on return, by the operations of
+    ``scipy.signal.lfilter([1.0], [1.0, -phi], sq * z, axis=0, zi=phi * x0)`` (direct form II
+    transposed with b = (1, 0), a = (1, -phi)): ``y_k = d_k + 1.0 * u_k`` with the drive
+    ``u_k = z_k sq`` and the delay ``d_{k+1} = u_k * 0.0 - y_k * (-phi)``, ``d_0 = phi x0``."""
+    m = x.shape[1]
+    mphi = -phi
+    if m == 3:  # the IMU's triads: the three delays in registers
+        d0, d1, d2 = phi * x[0, 0], phi * x[0, 1], phi * x[0, 2]
+        for k in range(1, x.shape[0]):
+            u0, u1, u2 = x[k, 0] * sq, x[k, 1] * sq, x[k, 2] * sq
+            y0, y1, y2 = d0 + 1.0 * u0, d1 + 1.0 * u1, d2 + 1.0 * u2
+            d0, d1, d2 = u0 * 0.0 - y0 * mphi, u1 * 0.0 - y1 * mphi, u2 * 0.0 - y2 * mphi
+            x[k, 0], x[k, 1], x[k, 2] = y0, y1, y2
+        return
+    d = np.empty(m)
+    for j in range(m):
+        d[j] = phi * x[0, j]
+    for k in range(1, x.shape[0]):
+        for j in range(m):
+            u = x[k, j] * sq
+            y = d[j] + 1.0 * u
+            d[j] = u * 0.0 - y * mphi
+            x[k, j] = y
+
+
+# ------------------------------------------------------------------------------------------
+# geodesy of the sessions: libm's pow, scipy's brentq for many problems at once
+# ------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def pow_libm(x, e, out):
+    """``out = x ** e`` by libm's ``pow`` (what numpy's *scalar* ``**`` calls; the array ``**``
+    is SVML's on AVX-512, and ``e`` is an argument so that LLVM cannot turn ``pow(x, 2.0)``
+    into ``x * x``, which differs from libm in ~1e-3 of the cases)."""
+    for i in range(x.shape[0]):
+        out[i] = math.pow(x[i], e)
+
+
+#: status of a brentq problem in :func:`brent_round`
+BRENT_FRESH, BRENT_RUNNING, BRENT_CONVERGED, BRENT_SIGNERR, BRENT_CONVERR = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def brent_round(xpre, xcur, xblk, fpre, fcur, fblk, spre, scur, status, it, root, need, xtol, rtol, maxiter):
+    """One function evaluation's worth of scipy's ``brentq`` (``optimize/Zeros/brentq.c``,
+    operation for operation) for every problem not finished: a fresh problem (``fpre =
+    f(xa)``, ``fcur = f(xb)`` given) gets the initial checks, then each runs the body of its
+    loop once, up to the next point ``xcur`` to evaluate (``need`` set: the caller puts
+    ``f(xcur)`` in ``fcur`` and calls again) or to its end (``status``, ``root``)."""
+    for i in range(xcur.shape[0]):
+        need[i] = False
+        if status[i] == BRENT_FRESH:
+            if fpre[i] * fcur[i] > 0:
+                status[i] = BRENT_SIGNERR
+                root[i] = 0.0
+                continue
+            if fpre[i] == 0:
+                status[i] = BRENT_CONVERGED
+                root[i] = xpre[i]
+                continue
+            if fcur[i] == 0:
+                status[i] = BRENT_CONVERGED
+                root[i] = xcur[i]
+                continue
+            status[i] = BRENT_RUNNING
+        elif status[i] != BRENT_RUNNING:
+            continue
+        if it[i] >= maxiter:
+            status[i] = BRENT_CONVERR
+            root[i] = xcur[i]
+            continue
+        it[i] += 1
+        xp, xc, xb = xpre[i], xcur[i], xblk[i]
+        fp, fc, fb = fpre[i], fcur[i], fblk[i]
+        sp, sc = spre[i], scur[i]
+        if fp * fc < 0:
+            xb = xp
+            fb = fp
+            sc = xc - xp
+            sp = sc
+        if abs(fb) < abs(fc):
+            xp = xc
+            xc = xb
+            xb = xp
+            fp = fc
+            fc = fb
+            fb = fp
+        delta = (xtol + rtol * abs(xc)) / 2
+        sbis = (xb - xc) / 2
+        if fc == 0 or abs(sbis) < delta:
+            status[i] = BRENT_CONVERGED
+            root[i] = xc
+            xpre[i], xcur[i], xblk[i], fpre[i], fcur[i], fblk[i], spre[i], scur[i] = xp, xc, xb, fp, fc, fb, sp, sc
+            continue
+        if abs(sp) > delta and abs(fc) < abs(fp):
+            if xp == xb:
+                stry = -fc * (xc - xp) / (fc - fp)  # interpolate
+            else:
+                dpre = (fp - fc) / (xp - xc)  # extrapolate
+                dblk = (fb - fc) / (xb - xc)
+                stry = -fc * (fb * dblk - fp * dpre) / (dblk * dpre * (fb - fp))
+            lim = abs(sp) if abs(sp) < 3 * abs(sbis) - delta else 3 * abs(sbis) - delta  # C's MIN
+            if 2 * abs(stry) < lim:
+                sp = sc  # good short step
+                sc = stry
+            else:
+                sp = sbis  # bisect
+                sc = sbis
+        else:
+            sp = sbis  # bisect
+            sc = sbis
+        xp = xc
+        fp = fc
+        if abs(sc) > delta:
+            xc += sc
+        else:
+            xc += delta if sbis > 0 else -delta
+        xpre[i], xcur[i], xblk[i], fpre[i], fcur[i], fblk[i], spre[i], scur[i] = xp, xc, xb, fp, fc, fb, sp, sc
+        need[i] = True
 
 
 # ------------------------------------------------------------------------------------------

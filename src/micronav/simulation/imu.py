@@ -175,6 +175,32 @@ class ImuErrorSigns:
         return cls(**{name: np.ones(shape) for name, shape, _ in _LAYOUT})
 
 
+class _BiasPlusPath:
+    """``bias[None, :] + path``, formed when first read (a field of :class:`ImuErrorHistory`)."""
+
+    def __init__(self, bias, path):
+        self.bias, self.path = bias, path
+
+
+class _SumField:
+    """A field of :class:`ImuErrorHistory` that holds an array or a :class:`_BiasPlusPath`
+    (evaluated on the first read, by the same numpy operation, and kept)."""
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:
+            raise AttributeError(self.name)  # no class-level default: the field stays required
+        value = obj.__dict__[self.name]
+        if type(value) is _BiasPlusPath:
+            value = obj.__dict__[self.name] = value.bias[None, :] + value.path
+        return value
+
+    def __set__(self, obj, value):  # reached by the dataclass __init__ only (frozen)
+        obj.__dict__[self.name] = value
+
+
 @dataclass(frozen=True, eq=False)
 class ImuErrorHistory:
     """Time histories of the true additive sensor biases, at the interval boundaries ``t``.
@@ -182,14 +208,15 @@ class ImuErrorHistory:
     ``gm_accel_b``, ``gm_gyro_b`` (N+1, 3): the Gauss-Markov states, m/s^2 and rad/s;
     ``bias_accel_b``, ``bias_gyro_b`` (N+1, 3): constant bias plus Gauss-Markov state (the
     quantity an estimator's bias states should track; white noise and the scale-factor,
-    misalignment and g-sensitive terms excluded).
+    misalignment and g-sensitive terms excluded). :func:`simulate_imu` leaves the two sums
+    to be formed when first read (17 MiB each per flight hour at 200 Hz).
     """
 
     t: np.ndarray
     gm_accel_b: np.ndarray
     gm_gyro_b: np.ndarray
-    bias_accel_b: np.ndarray
-    bias_gyro_b: np.ndarray
+    bias_accel_b: np.ndarray = _SumField()
+    bias_gyro_b: np.ndarray = _SumField()
 
 
 # --------------------------------------------------------------------------------------------
@@ -436,7 +463,32 @@ def worst_case_signs(
 
 
 def _gauss_markov_path(x0, sigma, tau, dt, rng):
-    """States (N+1, 3) at the boundaries: x[0] = x0, x[k+1] = phi_k x[k] + sqrt(q_k) n_k."""
+    """States (N+1, 3) at the boundaries: x[0] = x0, x[k+1] = phi_k x[k] + sqrt(q_k) n_k.
+
+    Uniform steps: the draws go straight into the result and :func:`_nb.gm_recursion` runs
+    scipy's ``lfilter`` recursion in place (:func:`_gauss_markov_path_reference`: the same
+    numbers bit for bit)."""
+    n = len(dt)
+    x0 = np.asarray(x0, dtype=float)
+    if sigma == 0.0 and not np.any(x0):
+        return np.zeros((n + 1, 3))
+    mean_dt = float(np.mean(dt)) if n else 0.0
+    if n and np.ptp(dt) <= 1e-9 * mean_dt:
+        phi, q = gauss_markov_discrete(sigma, tau, mean_dt)
+        x = np.empty((n + 1, 3))
+        x[0] = x0
+        if sigma > 0.0:
+            rng.standard_normal(out=x[1:])  # the numbers of rng.standard_normal((n, 3))
+        else:
+            x[1:] = 0.0
+        _nb.gm_recursion(x, float(phi), math.sqrt(float(q)))
+        return x
+    noise = rng.standard_normal((n, 3)) if sigma > 0.0 else np.zeros((n, 3))
+    return _gauss_markov_loop(x0, sigma, tau, dt, noise)
+
+
+def _gauss_markov_path_reference(x0, sigma, tau, dt, rng):
+    """:func:`_gauss_markov_path` by ``scipy.signal.lfilter`` (uniform steps) or the loop."""
     n = len(dt)
     x0 = np.asarray(x0, dtype=float)
     if sigma == 0.0 and not np.any(x0):
@@ -508,6 +560,44 @@ def _corrupt_fast(true, matrix_err, bias, gm, white_z, white_scale, dt, extra_sr
     return out if n else true.copy()
 
 
+#: rows of white noise drawn and applied at a time by :func:`_corrupt_drawn` (the draws of
+#: one stream fill row by row, so blocks take the numbers of one whole draw)
+_NOISE_BLOCK = 16384
+
+
+def _corrupt_drawn(true, matrix_err, bias, gm, rng_white, density, dt, extra_src=None, extra_matrix=None):
+    """:func:`_corrupt_fast` with ``white_z = rng_white.standard_normal(true.shape)`` (None:
+    no white noise) and ``white_scale = density * sqrt(dt)``, the draws made and applied a
+    block of :data:`_NOISE_BLOCK` rows at a time (the same numbers, no (N, 3) draw array)."""
+    true = np.ascontiguousarray(true, dtype=float)
+    n = true.shape[0]
+    if n == 0:
+        return true.copy()
+    z3 = np.zeros((1, 3))
+    # np.any(gm) of a path that is not zero answers from its first or last row
+    use_gm = bool(np.any(gm[:1]) or np.any(gm[-1:]) or np.any(gm))
+    use_me, use_bias = bool(np.any(matrix_err)), bool(np.any(bias))
+    use_white, use_extra = rng_white is not None, extra_src is not None
+    me = np.ascontiguousarray(matrix_err, dtype=float)
+    bias = np.asarray(bias, dtype=float)
+    gm = np.ascontiguousarray(gm, dtype=float) if use_gm else None
+    dt = np.ascontiguousarray(dt, dtype=float)
+    other = np.ascontiguousarray(extra_src, dtype=float) if use_extra else None
+    G = np.ascontiguousarray(extra_matrix, dtype=float) if use_extra else np.zeros((3, 3))
+    out = np.empty_like(true)
+    step = _NOISE_BLOCK if use_white else n
+    z = np.empty((min(step, n), 3)) if use_white else z3
+    none = np.zeros(1)
+    for i0 in range(0, n, step):
+        i1 = min(i0 + step, n)
+        if use_white:
+            rng_white.standard_normal(out=z[: i1 - i0])
+        _nb.imu_corrupt(true[i0:i1], me, use_me, bias, use_bias, gm[i0 : i1 + 1] if use_gm else z3, use_gm,
+                        z[: i1 - i0] if use_white else z3, none, use_white,
+                        other[i0:i1] if use_extra else z3, G, use_extra, dt[i0:i1], out[i0:i1], float(density), True)
+    return out
+
+
 def simulate_imu(
     ideal: ImuSamples,
     errors: ImuErrors,
@@ -519,8 +609,9 @@ def simulate_imu(
     See the module docstring for the model. The random streams come from
     ``rng.spawn(4)`` (accelerometer and gyro Gauss-Markov drives, accelerometer and gyro white
     noise), so the same seed gives the same result, and switching one source off does not
-    change the others. Uniform steps use ``scipy.signal.lfilter`` for the Gauss-Markov
-    recursion; non-uniform ones a plain loop.
+    change the others. Uniform steps run the Gauss-Markov recursion of
+    ``scipy.signal.lfilter`` as a kernel (bit for bit, :func:`_gauss_markov_path_reference`);
+    non-uniform ones a plain loop. The measured samples and the history share one ``t``.
 
     Parameters
     ----------
@@ -554,24 +645,25 @@ def simulate_imu(
     a, g = spec.accel, spec.gyro
     gm_a = _gauss_markov_path(errors.gm_accel0_b, a.bias_instability, a.bias_tau, dt, rng_gm_a)
     gm_g = _gauss_markov_path(errors.gm_gyro0_b, g.bias_instability, g.bias_tau, dt, rng_gm_g)
-    # white noise and the g-sensitive drift are formed inside the fused kernel, exactly as
-    # _corrupt(true, ..., z * (vrw sqrt(dt))[:, None], dt, dvel @ G.T) forms them
-    z_a = rng_w_a.standard_normal((n, 3)) if a.vrw > 0.0 else None
-    z_g = rng_w_g.standard_normal((n, 3)) if g.arw > 0.0 else None
+    # the white noise and the g-sensitive drift are formed inside the fused kernel, exactly as
+    # _corrupt(true, ..., rng.standard_normal((n, 3)) * (vrw sqrt(dt))[:, None], dt, dvel @ G.T)
+    # forms them, the draws a block at a time
     g_sens = np.any(errors.g_sens_gyro)
     eye = np.eye(3)
-    dvel_meas = _corrupt_fast(dvel, errors.accel_matrix - eye, errors.bias_accel_b, gm_a, z_a,
-                              a.vrw * np.sqrt(dt), dt)
-    dtheta_meas = _corrupt_fast(dtheta, errors.gyro_matrix - eye, errors.bias_gyro_b, gm_g, z_g,
-                                g.arw * np.sqrt(dt), dt, dvel if g_sens else None, errors.g_sens_gyro)
+    dvel_meas = _corrupt_drawn(dvel, errors.accel_matrix - eye, errors.bias_accel_b, gm_a,
+                               rng_w_a if a.vrw > 0.0 else None, a.vrw, dt)
+    dtheta_meas = _corrupt_drawn(dtheta, errors.gyro_matrix - eye, errors.bias_gyro_b, gm_g,
+                                 rng_w_g if g.arw > 0.0 else None, g.arw, dt, dvel if g_sens else None,
+                                 errors.g_sens_gyro)
+    t_out = t.copy()
     history = ImuErrorHistory(
-        t=t.copy(),
+        t=t_out,
         gm_accel_b=gm_a,
         gm_gyro_b=gm_g,
-        bias_accel_b=errors.bias_accel_b[None, :] + gm_a,
-        bias_gyro_b=errors.bias_gyro_b[None, :] + gm_g,
+        bias_accel_b=_BiasPlusPath(errors.bias_accel_b, gm_a),
+        bias_gyro_b=_BiasPlusPath(errors.bias_gyro_b, gm_g),
     )
-    return ImuSamples(t.copy(), dtheta_meas, dvel_meas), history
+    return ImuSamples(t_out, dtheta_meas, dvel_meas), history
 
 
 def apply_imu_errors(

@@ -21,6 +21,7 @@ from scipy.optimize import brentq
 from micronav.core import earth
 from micronav.core.types import Trajectory
 from micronav.core.units import DEG
+from micronav.simulation import _kernels as _nb
 from micronav.simulation.trajectory import FlightPlan, leg_intervals, lever_point, trajectory_at
 
 __all__ = [
@@ -276,7 +277,7 @@ def plan_sessions(
     if duration <= 0.0:
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
     t = np.asarray(traj.t, dtype=float)
-    dt = float(np.median(np.diff(t)))
+    dt = float(np.median(np.diff(t), overwrite_input=True))  # the differences are a temporary
     n_int = int(round(duration / dt))
     if n_int < 1:
         raise ValueError(f"duration {duration} s is shorter than the grid step {dt} s")
@@ -285,19 +286,139 @@ def plan_sessions(
     else:
         legs = [(float(a), float(b)) for a, b in plan_or_leg_intervals]
     eps = 1e-6 * dt
-    sessions: list[Session] = []
+    rows = []  # (k0, k1, leg) of every session, in order
     for leg, (ta, tb) in enumerate(legs):
         k0 = int(np.searchsorted(t, ta + margin - eps, side="left"))
         while k0 + n_int < len(t) and t[k0 + n_int] <= tb - margin + eps:
-            k1 = k0 + n_int
-            kr = (k0 + k1) // 2 if reference == "mid" else k0
-            at = trajectory_at(traj, kr)
-            apc_e, _ = apc_trajectory(at, antenna, lever_imu_b)
-            track = float(np.arctan2(at.vel_n[2], at.vel_n[0]))
-            scene = scene_centre(apc_e, track, depression, squint, side, terrain_height)
-            sessions.append(Session(len(sessions), float(t[k0]), float(t[k1]), k0, k1, scene, leg))
-            k0 = k1
-    return sessions
+            rows.append((k0, k0 + n_int, leg))
+            k0 += n_int
+    if not rows:
+        return []
+    k0s, k1s, leg_of = (np.array(c, dtype=np.int64) for c in zip(*rows))
+    kr = (k0s + k1s) // 2 if reference == "mid" else k0s
+    # the look geometry of every session at once: the same values as one scene_centre(...)
+    # per session (see _scene_centres)
+    at = trajectory_at(traj, kr)
+    apc_e, _ = apc_trajectory(at, antenna, lever_imu_b)
+    vel_n = np.asarray(at.vel_n, dtype=float)
+    track = np.arctan2(np.ascontiguousarray(vel_n[:, 2]), np.ascontiguousarray(vel_n[:, 0]))
+    scenes = _scene_centres(apc_e, track, depression, squint, side, terrain_height)
+    return [Session(i, float(t[k0s[i]]), float(t[k1s[i]]), int(k0s[i]), int(k1s[i]), scenes[i], int(leg_of[i]))
+            for i in range(len(rows))]
+
+
+def _pow_libm(x: np.ndarray, e: float) -> np.ndarray:
+    """``x ** e`` elementwise as numpy's *scalar* power forms it (libm's pow)."""
+    x = np.ascontiguousarray(x, dtype=float)
+    out = np.empty_like(x)
+    _nb.pow_libm(x, float(e), out)
+    return out
+
+
+def _ecef_to_geodetic_rows(pos_e: np.ndarray):
+    """``earth.ecef_to_geodetic(p)`` for each row p of ``pos_e`` (M, 3) separately, at once:
+    the same numpy operations on arrays of the rows (numpy's arctan2, hypot, sin and cos give
+    the same for an array as for each element alone), except that ``**`` on the scalars of a
+    one-point call is libm's pow, which :func:`_pow_libm` repeats."""
+    pos_e = np.asarray(pos_e, dtype=float)
+    x, y, z = (np.ascontiguousarray(pos_e[:, i]) for i in range(3))
+    A, B, E2 = earth.A, earth.B, earth.E2
+    lon = np.arctan2(y, x)
+    p = np.hypot(x, y)
+    ep2 = (A**2 - B**2) / B**2
+    beta = np.arctan2(z * A, p * B)
+    lat = np.arctan2(z + ep2 * B * _pow_libm(np.sin(beta), 3), p - E2 * A * _pow_libm(np.cos(beta), 3))
+    for _ in range(3):
+        n = A / np.sqrt(1.0 - E2 * _pow_libm(np.sin(lat), 2))  # earth.radii_of_curvature(lat)[1]
+        h = np.where(
+            np.abs(np.cos(lat)) > 1e-3,
+            p / np.maximum(np.abs(np.cos(lat)), 1e-300) - n,
+            np.abs(z) / np.maximum(np.abs(np.sin(lat)), 1e-300) - n * (1.0 - E2),
+        )
+        lat = np.arctan2(z, p * (1.0 - E2 * n / (n + h)))
+    cl, sl = np.cos(lat), np.sin(lat)
+    h = p * cl + z * sl - A * np.sqrt(1.0 - E2 * _pow_libm(sl, 2))
+    return lat, lon, h
+
+
+def _brentq_all(f, a: np.ndarray, b: np.ndarray, xtol: float, rtol: float, maxiter: int = 100) -> np.ndarray:
+    """``scipy.optimize.brentq(f_i, a[i], b[i], xtol=xtol, rtol=rtol)`` for every problem i at
+    once, the same iterates and roots bit for bit (the C loop of scipy as a kernel,
+    :func:`micronav.simulation._kernels.brent_round`); ``f(idx, x)`` evaluates the problems
+    ``idx`` at the points ``x`` (arrays)."""
+    m = a.size
+
+    def call(idx, x):
+        fx = np.asarray(f(idx, x), dtype=float)
+        bad = np.flatnonzero(np.isnan(fx))
+        if bad.size:
+            raise ValueError(f"The function value at x={x[bad[0]]:.6g} is NaN; solver cannot continue.")
+        return fx
+
+    every = np.arange(m)
+    xpre, xcur = np.array(a, dtype=float), np.array(b, dtype=float)
+    fpre, fcur = call(every, xpre), call(every, xcur)
+    xblk, fblk, spre, scur = (np.zeros(m) for _ in range(4))
+    status, it = np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64)
+    root, need = np.empty(m), np.empty(m, dtype=bool)
+    while True:
+        _nb.brent_round(xpre, xcur, xblk, fpre, fcur, fblk, spre, scur, status, it, root, need, float(xtol),
+                        float(rtol), int(maxiter))
+        idx = np.flatnonzero(need)
+        if idx.size == 0:
+            break
+        fcur[idx] = call(idx, xcur[idx])
+    if np.any(status == _nb.BRENT_SIGNERR):
+        raise ValueError("f(a) and f(b) must have different signs")
+    bad = np.flatnonzero(status == _nb.BRENT_CONVERR)
+    if bad.size:
+        raise RuntimeError(f"Failed to converge after {maxiter} iterations, value is {root[bad[0]]}.")
+    return root
+
+
+def _scene_centres(apc_e, track, depression, squint=0.0, side="right", terrain_height=0.0) -> np.ndarray:
+    """:func:`scene_centre` of each row of ``apc_e`` (M, 3) with ``track`` (M,), at once, the
+    same values bit for bit (and the same error, of the first session that has one): the
+    geodesy by :func:`_ecef_to_geodetic_rows`, the root by :func:`_brentq_all`, the small
+    products (``C_n_e.T @ u_n``, ``apc @ u_e``) row by row as there."""
+    if side not in ("right", "left"):
+        raise ValueError(f"side must be 'right' or 'left', got {side!r}")
+    if not 0.0 < depression <= np.pi / 2:
+        raise ValueError(f"depression must be in (0, pi/2] rad, got {depression!r}")
+    if not abs(squint) < np.pi / 2:
+        raise ValueError(f"squint must be in (-pi/2, pi/2) rad, got {squint!r}")
+    apc_e = np.asarray(apc_e, dtype=float)
+    m = apc_e.shape[0]
+    lat, lon, h = _ecef_to_geodetic_rows(apc_e)
+    s = 1.0 if side == "right" else -1.0
+    az = np.asarray(track, dtype=float) + s * (0.5 * np.pi - squint)
+    cd, sd = np.cos(depression), np.sin(depression)
+    u_n = np.stack([cd * np.cos(az), np.full(m, -sd), cd * np.sin(az)], axis=-1)
+    C = earth.C_n_e(lat, lon)
+    u_e = np.empty((m, 3))
+    rho_min = np.empty(m)
+    for i in range(m):
+        u_e[i] = C[i].T @ u_n[i]
+        rho_min[i] = -float(apc_e[i] @ u_e[i])
+
+    def height(idx, rho):
+        return _ecef_to_geodetic_rows(apc_e[idx] + rho[:, None] * u_e[idx])[2] - terrain_height
+
+    ok = h > terrain_height
+    reach = np.zeros(m, dtype=bool)
+    up = np.flatnonzero(ok & (rho_min > 0.0))
+    reach[up] = ~(height(up, rho_min[up]) >= 0.0)
+    bad = np.flatnonzero(~(ok & reach))
+    if bad.size:
+        i = int(bad[0])
+        if not ok[i]:
+            raise ValueError(f"APC height {float(h[i])} m must be above terrain_height {terrain_height} m")
+        raise ValueError(
+            f"the line of sight at depression {depression} rad does not reach the ground "
+            f"(below the horizon dip at {float(h[i])} m)"
+        )
+    rho = _brentq_all(height, np.zeros(m), rho_min, xtol=1e-7, rtol=1e-15)
+    return apc_e + rho[:, None] * u_e
 
 
 def los_b(traj_at_k, apc_pos_e, scene_e) -> np.ndarray:

@@ -55,6 +55,7 @@ piece and each increment is exact to rounding (quadrature error ~1e-22 relative 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import Sequence, Union
 
@@ -510,6 +511,92 @@ def mapping_flight(
 # --------------------------------------------------------------------------------------
 
 
+#: the fields of :class:`TrueTrajectory` that ``generate_trajectory(..., lazy=True)`` does
+#: not store (what the pipeline never reads after the IMU simulation)
+LAZY_FIELDS = ("euler", "omega_nb_b", "omega_ib_b", "f_b", "acc_n")
+
+
+class _Deferred:
+    """The :data:`LAZY_FIELDS` of a lazy truth: evaluated on the first read, all at once, by
+    the state function that generated the truth (the same kernels, the same values bit for
+    bit), at the samples ``index`` of the generator's grid (a ``range``, an index array or an
+    int for a single epoch)."""
+
+    def __init__(self, source: "_TruthSource", index):
+        self.source = source
+        self.index = index
+
+    @property
+    def single(self) -> bool:
+        return not isinstance(self.index, (range, np.ndarray))
+
+    def at(self, k) -> "_Deferred":
+        """The deferral of ``trajectory_at(traj, k)`` (k an int, a slice or an index array)."""
+        idx = self.index
+        if isinstance(idx, range) and isinstance(k, (int, np.integer, slice)):
+            return _Deferred(self.source, idx[k])  # a range stays a range: no index array
+        if isinstance(idx, range):
+            idx = np.arange(idx.start, idx.stop, idx.step)
+        sub = idx[k]
+        return _Deferred(self.source, int(sub) if np.ndim(sub) == 0 else sub)
+
+    def evaluate(self) -> dict:
+        return self.source.evaluate(self.index)
+
+
+class _TruthSource:
+    """What a lazy truth keeps to evaluate its :data:`LAZY_FIELDS`: the state function
+    (:class:`_FastState`, or :func:`_state` on the numpy path) and the sample grid
+    ``tau = k / rate_hz`` (plan time) of :func:`generate_trajectory`."""
+
+    def __init__(self, state_at, rate_hz: float):
+        self.state_at = state_at
+        self.rate_hz = float(rate_hz)
+
+    def evaluate(self, index) -> dict:
+        if isinstance(index, range):
+            k = np.arange(index.start, index.stop, index.step)
+        else:
+            k = np.asarray(index)
+        tau = np.atleast_1d(k / self.rate_hz)  # = (np.arange(n + 1) / rate_hz)[k]
+        if isinstance(self.state_at, _FastState):
+            st = self.state_at(tau, keys=LAZY_FIELDS)
+        else:
+            st = self.state_at(tau)
+        st["euler"][:, 0] = _wrap(st["euler"][:, 0])
+        return {name: st[name].reshape(k.shape + st[name].shape[1:]) for name in LAZY_FIELDS}
+
+
+class _LazyField:
+    """A field of :class:`TrueTrajectory` that holds an array or a :class:`_Deferred`: read,
+    it is the array (a deferral is evaluated on the first read and the arrays kept;
+    ``dataclasses.replace`` reads every field, so a copy made by it holds the arrays;
+    :func:`trajectory_at` keeps the deferral)."""
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:
+            raise AttributeError(self.name)  # no class-level default: the field stays required
+        value = obj.__dict__[self.name]
+        if type(value) is _Deferred:
+            for name, arr in value.evaluate().items():
+                if obj.__dict__.get(name) is value:
+                    obj.__dict__[name] = arr
+            value = obj.__dict__[self.name]
+        return value
+
+    def __set__(self, obj, value):  # reached by the dataclass __init__ only (frozen)
+        obj.__dict__[self.name] = value
+
+
+def is_deferred(traj, name: str) -> bool:
+    """Whether field ``name`` of ``traj`` is not evaluated yet (``generate_trajectory(...,
+    lazy=True)``): reading it evaluates it (all :data:`LAZY_FIELDS` at once) and keeps it."""
+    return type(getattr(traj, "__dict__", {}).get(name)) is _Deferred
+
+
 @dataclass(frozen=True)
 class TrueTrajectory(Trajectory):
     """A :class:`~micronav.core.types.Trajectory` of B with the exact rates and forces.
@@ -519,13 +606,20 @@ class TrueTrajectory(Trajectory):
     space (what a gyro triad at B measures), rad/s, all in body axes; ``f_b`` specific force
     at B in body axes (what an accelerometer triad at B measures), m/s^2; ``acc_n`` the time
     derivative of the components of ``vel_n``, m/s^2.
+
+    A truth from ``generate_trajectory(..., lazy=True)`` (the pipeline's) does not store the
+    :data:`LAZY_FIELDS` (``euler``, ``omega_nb_b``, ``omega_ib_b``, ``f_b``, ``acc_n``, 120
+    bytes a sample, 82 MiB per flight hour at 200 Hz): the first read of one evaluates them
+    all by the generator's state function (the same values bit for bit, ~0.1 s per flight
+    hour) and keeps them. :func:`trajectory_at` keeps them deferred.
     """
 
-    omega_nb_b: np.ndarray
+    euler: np.ndarray = _LazyField()
+    omega_nb_b: np.ndarray = _LazyField()
     omega_eb_b: np.ndarray
-    omega_ib_b: np.ndarray
-    f_b: np.ndarray
-    acc_n: np.ndarray
+    omega_ib_b: np.ndarray = _LazyField()
+    f_b: np.ndarray = _LazyField()
+    acc_n: np.ndarray = _LazyField()
 
     @property
     def C_e_b(self) -> np.ndarray:
@@ -676,6 +770,8 @@ def _increments(sched, pos, plan, a: np.ndarray, b: np.ndarray) -> tuple[np.ndar
 # --------------------------------------------------------------------------------------
 
 _STATE_KEYS = ("lat", "lon", "h", "vel_n", "acc_n", "C_b_n", "euler", "omega_nb_b", "omega_eb_b", "omega_ib_b", "f_b")
+#: the state keys of the LAZY_FIELDS (the same names)
+_LAZY_STATE_KEYS = ("acc_n", "euler", "omega_nb_b", "omega_ib_b", "f_b")
 _STATE_SHAPES = {"lat": (), "lon": (), "h": (), "C_b_n": (3, 3)}
 
 
@@ -693,11 +789,23 @@ def _channel_arrays(sched: _Schedule) -> tuple:
     return (*arrs, x0, n)
 
 
+def _arctan_keeps_zeros() -> bool:
+    z = np.where(np.arange(67) % 3 == 1, -0.0, 0.0)
+    a = np.arctan(z)
+    return bool(np.array_equal(a, z) and np.array_equal(np.signbit(a), np.signbit(z)))
+
+
+#: numpy's arctan of a zero is that zero, sign included (IEEE; checked on this numpy, in
+#: every SIMD lane): :meth:`_FastState.pass_a` then skips it for blocks without a turn rate
+_ATAN_KEEPS_ZEROS = _arctan_keeps_zeros()
+
+
 class _FastState:
     """:func:`_state` by the kernels of :mod:`micronav.simulation._kernels`: the same
-    operations in three fused passes, with numpy's ``arctan`` and powers in between (numpy
-    and libm differ there), over blocks of ``block`` times. None if the plan's position is
-    not a chain of DOP853 dense outputs (then the numpy path is used)."""
+    operations in two fused passes (A: channels, position, geometry; C: attitude, rates,
+    gravity, force), with numpy's ``arctan`` and powers in between (numpy and libm differ
+    there), over blocks of ``block`` times. Usable only if the plan's position is a chain of
+    DOP853 dense outputs (:meth:`usable`; otherwise the numpy path is used)."""
 
     def __init__(self, sched: _Schedule, pos: "_Position", plan: FlightPlan, block: int = 8192):
         self.ch = pos._ch
@@ -716,27 +824,43 @@ class _FastState:
         return bool(pos.interp) and all(type(f).__name__ == "Dop853DenseOutput" and np.shape(f.F) == (7, 3)
                                         for f in pos.interp)
 
-    def allocate(self, n: int) -> dict:
-        return {k: np.empty((n,) + _STATE_SHAPES.get(k, (3,))) for k in _STATE_KEYS}
+    def allocate(self, n: int, keys=_STATE_KEYS) -> dict:
+        return {k: np.empty((n,) + _STATE_SHAPES.get(k, (3,))) for k in keys}
 
-    def __call__(self, tau: np.ndarray, out: dict | None = None) -> dict:
-        """Every truth quantity at plan times ``tau`` into ``out`` (arrays of len(tau))."""
+    @staticmethod
+    def buffers(n: int) -> tuple:
+        """Work arrays of the passes for ``n`` points: work, q, w, s, bank, w**3, s**3, s**4."""
+        return (np.empty((n, _nb.N_WORK)),) + tuple(np.empty(n) for _ in range(7))
+
+    def pass_a(self, tau, work, q, w, s, bank, w3, s3, s4) -> None:
+        """Pass A with numpy's arctan and powers after it, for the points ``tau`` (buffers of
+        :meth:`buffers`, of the length of ``tau``); pass C then gives the state."""
+        _nb.traj_pass_a(tau, *self.ch, self.ts, self.t_old, self.hh, self.y_old, self.ff, self.y0, self.g, work, q, w,
+                        s)
+        if _ATAN_KEEPS_ZEROS and not q.any():  # no turn rate (straight legs): arctan(+-0) = +-0
+            np.copyto(bank, q)
+        else:
+            np.arctan(q, out=bank)
+        np.power(w, 3, out=w3)  # = w**3
+        np.power(s, 3, out=s3)
+        np.power(s, 4, out=s4)
+
+    def __call__(self, tau: np.ndarray, out: dict | None = None, keys=None) -> dict:
+        """Every truth quantity at plan times ``tau`` into ``out`` (arrays of len(tau)), or only
+        ``keys`` (the others pass through block-sized scratch arrays)."""
         tau = np.ascontiguousarray(tau, dtype=float)
         n = tau.size
-        out = self.allocate(n) if out is None else out
+        out = self.allocate(n, _STATE_KEYS if keys is None else keys) if out is None else out
         b = min(self.block, max(n, 1))
-        work = np.empty((b, _nb.N_WORK))
-        q, w, s = np.empty(b), np.empty(b), np.empty(b)
+        buf = self.buffers(b)
+        scratch = self.allocate(b, [k for k in _STATE_KEYS if k not in out])
         for i0 in range(0, n, b):
             i1 = min(i0 + b, n)
             m = i1 - i0
-            wk, qk, wwk, sk = work[:m], q[:m], w[:m], s[:m]
-            _nb.traj_pass_a(tau[i0:i1], *self.ch, self.ts, self.t_old, self.hh, self.y_old, self.ff, self.y0,
-                            self.g, wk, qk, wwk)
-            bank = np.arctan(qk)
-            _nb.traj_pass_b(wk, wwk, wwk**3, sk)
-            _nb.traj_pass_c(wk, bank, sk, sk**3, sk**4, self.aoa, self.g,
-                            *(out[k][i0:i1] for k in _STATE_KEYS))
+            work, q, w, s, bank, w3, s3, s4 = (x[:m] for x in buf)
+            self.pass_a(tau[i0:i1], work, q, w, s, bank, w3, s3, s4)
+            _nb.traj_pass_c(work, bank, w3, s, s3, s4, self.aoa, self.g,
+                            *(out[k][i0:i1] if k in out else scratch[k][:m] for k in _STATE_KEYS))
         return out
 
 
@@ -745,7 +869,7 @@ def _wrap(x):
 
 
 def generate_trajectory(
-    plan: FlightPlan, rate_hz: float = 200.0, t_start: float = 0.0, chunk: int = 5000
+    plan: FlightPlan, rate_hz: float = 200.0, t_start: float = 0.0, chunk: int = 2048, lazy: bool = False
 ) -> tuple[TrueTrajectory, ImuSamples]:
     """Simulate the plan: exact truth of B on a uniform grid and the ideal IMU increments.
 
@@ -758,7 +882,11 @@ def generate_trajectory(
     t_start : float
         Time of the plan start on the simulation time base, s.
     chunk : int
-        Intervals processed at a time (bounds the memory: about 10 kB per interval).
+        Intervals processed at a time (bounds the working memory: about 1 kB per interval).
+    lazy : bool
+        Do not store the truth's :data:`LAZY_FIELDS` (``euler``, ``omega_nb_b``,
+        ``omega_ib_b``, ``f_b``, ``acc_n``: 82 MiB per flight hour at 200 Hz); they are
+        evaluated, with the same values, when first read (see :class:`TrueTrajectory`).
 
     Returns
     -------
@@ -772,9 +900,14 @@ def generate_trajectory(
 
     Notes
     -----
-    A 1 h flight at 200 Hz (720 000 intervals) takes a few seconds and a few hundred MB.
+    A 1 h flight at 200 Hz (720 000 intervals) takes ~0.3 s; the truth holds 220 MiB (137 MiB
+    lazy), the increments 38 MiB.
+    The samples and the interior Lobatto nodes are evaluated together, a chunk of intervals at
+    a time (sample, node, node, sample, ...), by the kernels of :class:`_FastState`.
     """
     _require(rate_hz > 0.0, f"generate_trajectory: rate_hz must be > 0, got {rate_hz!r}")
+    _require(int(chunk) >= 1, f"generate_trajectory: chunk must be >= 1, got {chunk!r}")
+    chunk = int(chunk)
     sched = _schedule(plan)
     duration = float(sched.bounds[-1])
     n = int(np.floor(duration * rate_hz + 1e-6))
@@ -785,23 +918,31 @@ def generate_trajectory(
     keys = _STATE_KEYS
     dtheta = np.empty((n, 3))
     dvel = np.empty((n, 3))
+    pos_e = np.empty((n + 1, 3))
+    vel_e = np.empty((n + 1, 3))
     if _FastState.usable(pos):
-        fast = _FastState(sched, pos, plan, block=max(2 * chunk, 2))
+        fast = _FastState(sched, pos, plan, block=max(3 * chunk + 1, 2))
         state_at = fast
-        out = fast(tau)  # every sample at once, straight into the output arrays
-        nodes = np.empty(2 * chunk)
-        inner = fast.allocate(2 * chunk)
+        stored = [k for k in keys if not (lazy and k in _LAZY_STATE_KEYS)]
+        out = fast.allocate(n + 1, stored)
+        none3 = np.empty((0, 3))
+        full = [out.get(k, none3) for k in ("acc_n", "euler", "omega_nb_b", "omega_ib_b", "f_b")]
+        p_max = 3 * min(chunk, n) + 1
+        buf = fast.buffers(p_max)
+        pts, w_p, f_p = np.empty(p_max), np.empty((p_max, 3)), np.empty((p_max, 3))
         for i0 in range(0, n, chunk):
-            i1 = min(i0 + chunk, n)
-            m = i1 - i0
-            a, b = tau[i0:i1], tau[i0 + 1 : i1 + 1]
-            _nb.lobatto_nodes(a, b, _LOB_X[1], _LOB_X[2], nodes[: 2 * m])
-            st = fast(nodes[: 2 * m], {k: v[: 2 * m] for k, v in inner.items()})
-            w, f = out["omega_ib_b"], out["f_b"]
-            _nb.lobatto_increments(a, b, w[i0:i1], f[i0:i1], w[i0 + 1 : i1 + 1], f[i0 + 1 : i1 + 1],
-                                   st["omega_ib_b"], st["f_b"], _LOB_W[0], _LOB_W[1], dtheta[i0:i1], dvel[i0:i1])
+            m = min(chunk, n - i0)  # intervals i0 .. i0+m-1: samples i0 .. i0+m (one shared)
+            p = 3 * m + 1
+            _nb.lobatto_points(tau, i0, m, _LOB_X[1], _LOB_X[2], pts[:p])
+            work, q, w, s, bank, w3, s3, s4 = (x[:p] for x in buf)
+            fast.pass_a(pts[:p], work, q, w, s, bank, w3, s3, s4)
+            _nb.traj_pass_c_points(work, bank, w3, s, s3, s4, fast.aoa, fast.g, 3, i0, not lazy, out["lat"], out["lon"],
+                                   out["h"], out["vel_n"], out["C_b_n"], out["omega_eb_b"], pos_e, vel_e, *full,
+                                   w_p[:p], f_p[:p], True)
+            _nb.lobatto_point_increments(pts[:p], w_p[:p], f_p[:p], _LOB_W[0], _LOB_W[1], dtheta[i0 : i0 + m],
+                                         dvel[i0 : i0 + m])
     else:  # pragma: no cover - a scipy without DOP853 dense outputs of that form
-        state_at = lambda tt: _state(sched, pos, plan, tt)  # noqa: E731
+        state_at = functools.partial(_state, sched, pos, plan)
         out = {}
         for i0 in range(0, n, chunk):
             i1 = min(i0 + chunk, n)  # intervals i0..i1-1 need samples i0..i1 (one shared)
@@ -814,6 +955,11 @@ def generate_trajectory(
             dtheta[i0:i1], dvel[i0:i1] = _increments_inner(
                 sched, pos, plan, tau[i0:i1], tau[i0 + 1 : i1 + 1], w[:-1], f[:-1], w[1:], f[1:]
             )
+        _nb.geodetic_to_ecef(out["lat"], out["lon"], out["h"], pos_e)  # = earth.geodetic_to_ecef(lat, lon, h)
+        _nb.ned_to_ecef_vectors(out["lat"], out["lon"], out["vel_n"], vel_e)  # = C_e_n @ vel_n
+        if lazy:
+            for k in _LAZY_STATE_KEYS:
+                del out[k]
 
     # intervals that contain a breakpoint strictly inside: split there and redo
     bp = np.unique(np.concatenate([sched.speed.breakpoints(), sched.track.breakpoints(), sched.fpa.breakpoints()]))
@@ -841,29 +987,26 @@ def generate_trajectory(
         np.add.at(dtheta, owner, dth_s)
         np.add.at(dvel, owner, dv_s)
 
-    lat, lon = out["lat"], out["lon"]
-    pos_e = np.empty((n + 1, 3))
-    vel_e = np.empty((n + 1, 3))
-    _nb.geodetic_to_ecef(lat, lon, out["h"], pos_e)  # = earth.geodetic_to_ecef(lat, lon, h)
-    _nb.ned_to_ecef_vectors(lat, lon, out["vel_n"], vel_e)  # = C_e_n @ vel_n
-    euler = out["euler"]
-    euler[:, 0] = _wrap(euler[:, 0])
+    if lazy:
+        deferred = _Deferred(_TruthSource(state_at, rate_hz), range(n + 1))
+        rest = dict.fromkeys(LAZY_FIELDS, deferred)
+    else:
+        euler = out["euler"]
+        euler[:, 0] = _wrap(euler[:, 0])
+        rest = dict(euler=euler, omega_nb_b=out["omega_nb_b"], omega_ib_b=out["omega_ib_b"], f_b=out["f_b"],
+                    acc_n=out["acc_n"])
     t = t_start + tau
     traj = TrueTrajectory(
         t=t,
         pos_e=pos_e,
         vel_e=vel_e,
         vel_n=out["vel_n"],
-        lat=lat,
-        lon=lon,
+        lat=out["lat"],
+        lon=out["lon"],
         h=out["h"],
         C_n_b=np.swapaxes(out["C_b_n"], -1, -2),
-        euler=euler,
-        omega_nb_b=out["omega_nb_b"],
         omega_eb_b=out["omega_eb_b"],
-        omega_ib_b=out["omega_ib_b"],
-        f_b=out["f_b"],
-        acc_n=out["acc_n"],
+        **rest,
     )
     return traj, ImuSamples(t=t.copy(), dtheta_b=dtheta, dvel_b=dvel)
 
@@ -877,9 +1020,21 @@ def trajectory_at(traj: Trajectory, k) -> Trajectory:
     """The same kind of trajectory restricted to index or slice ``k`` of every array field.
 
     With an integer ``k`` the fields become single-epoch arrays (``pos_e`` (3,), ``C_n_b``
-    (3, 3), ``t`` a 0-d array); the ``C_e_b`` property still works.
+    (3, 3), ``t`` a 0-d array); the ``C_e_b`` property still works. Fields of a lazy truth
+    that are not evaluated yet stay so (restricted to ``k``).
     """
-    return type(traj)(**{f.name: np.asarray(getattr(traj, f.name))[k] for f in dataclasses.fields(traj)})
+    values = {}
+    stored = getattr(traj, "__dict__", {})
+    restricted = {}  # fields that share one deferral share its restriction (evaluated once)
+    for f in dataclasses.fields(traj):
+        raw = stored.get(f.name)
+        if type(raw) is _Deferred and not raw.single and not isinstance(k, tuple):
+            if id(raw) not in restricted:
+                restricted[id(raw)] = raw.at(k)
+            values[f.name] = restricted[id(raw)]
+        else:
+            values[f.name] = np.asarray(getattr(traj, f.name))[k]
+    return type(traj)(**values)
 
 
 def _lever_point_fast(traj, lever_b, lever_dot_b, omega_eb_b):
