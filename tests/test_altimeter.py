@@ -102,3 +102,21 @@ def test_same_seed_same_output_and_validation():
         AltimeterConfig(noise_m=-1.0)
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
         simulate_altimeter(pos[:, :2], vel, t, AltimeterConfig(), np.random.default_rng(0))
+
+
+def test_interpolation_on_the_bracketing_knots_equals_the_spline_through_all_samples():
+    """The altimeter interpolates the truth by a cubic Hermite spline built on the knots that
+    bracket its epochs only: bit for bit the spline through every sample (non-uniform times,
+    epochs on and between the knots)."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.003, 0.007, 3000))
+    pos = earth.geodetic_to_ecef(0.9 + 1e-6 * np.sin(t), 0.5 + 1e-6 * t, 3000.0 + 10.0 * np.cos(t))
+    pos = np.stack(pos, axis=-1) if isinstance(pos, tuple) else pos
+    vel = np.gradient(pos, t, axis=0)
+    cfg = AltimeterConfig(rate_hz=17.0, bias_m=0.0, k_h=0.0, k_v=0.0, noise_m=0.0, noise_rel=0.0)
+    m = simulate_altimeter(pos, vel, t, cfg, np.random.default_rng(0))
+    full = CubicHermiteSpline(t, pos, vel, axis=0)(m.t)
+    lat, lon, h = earth.ecef_to_geodetic(full)
+    np.testing.assert_array_equal(m.height_m, h)

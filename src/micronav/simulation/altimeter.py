@@ -142,7 +142,12 @@ def simulate_altimeter(
     dt = 1.0 / config.rate_hz
     n_out = int(math.floor((t[-1] - t[0]) / dt * (1.0 + 1e-12))) + 1
     t_out = t[0] + dt * np.arange(n_out)
-    spline = CubicHermiteSpline(t, pos_e, vel_e, axis=0)
+    # A cubic Hermite piece depends only on its two knots (values and slopes), so the spline
+    # is built on the knots that bracket an output epoch: the same pieces, hence the same
+    # values, as the spline through all N samples (200 Hz truth, 20 Hz output: 1/5 of them).
+    j = np.clip(np.searchsorted(t, t_out, side="right") - 1, 0, len(t) - 2)
+    knots = np.unique(np.concatenate((j, j + 1)))
+    spline = CubicHermiteSpline(t[knots], pos_e[knots], vel_e[knots], axis=0)
     p = spline(t_out)
     v = spline.derivative()(t_out)
     lat, lon, h = earth.ecef_to_geodetic(p)
