@@ -232,7 +232,12 @@ if mode == "time":
     out["walls"], out["cpus"] = walls, cpus
 elif mode == "rss":
     res = pipeline.execute(scn)
-    out["maxrss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    # VmHWM: this process's own peak; ru_maxrss also counts the parent's image before exec
+    try:
+        hwm = [ln for ln in open("/proc/self/status").read().splitlines() if ln.startswith("VmHWM:")]
+    except OSError:  # not Linux
+        hwm = []
+    out["maxrss_mib"] = (int(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024
 else:
     pipeline.execute(scenario.load("paper-1h", ["flight.duration_s=300"]))  # imports, numba caches
     tracemalloc.start()
