@@ -712,36 +712,6 @@ def sat_table_eval(s0, node_s, pos, vel, clk, drift, valid, p, s, pos_only, pos_
                           + d11 * h * drift[i + 1, pp]) * sc
 
 
-@njit(cache=True)
-def track_channels(c, carrier_ok, new_sat, dll, pll, dll_good, pll_good, n_code, n_carr, out):
-    """jamming.track_channels: the per-channel mode state machine (``c`` the C/N0 with NaN
-    as -inf; thresholds as there)."""
-    m_ep, n_ch = c.shape
-    for s in range(n_ch):
-        code_lost = c[0, s] < dll
-        carrier_lost = (c[0, s] < pll) or not carrier_ok[0, s]
-        state = 2 if code_lost else (1 if carrier_lost else 0)
-        run_code = 0
-        run_carr = 0
-        out[0, s] = state
-        for k in range(1, m_ep):
-            if new_sat[k, s]:
-                state = 2
-                run_code = 0
-                run_carr = 0
-            if c[k, s] < dll:
-                state = 2
-            if state == 0 and ((c[k, s] < pll) or not carrier_ok[k, s]):
-                state = 1
-            run_code = run_code + 1 if c[k, s] >= dll_good else 0
-            if state == 2 and run_code > n_code:
-                state = 1
-            run_carr = run_carr + 1 if (c[k, s] >= pll_good and carrier_ok[k, s]) and state == 1 else 0
-            if state == 1 and run_carr > n_carr:
-                state = 0
-            out[k, s] = state
-
-
 @njit(cache=True, inline="always")
 def _hermite_pos(s0, node_s, pos, vel, p, s, out):
     n = pos.shape[0]
