@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from micronav._numba import dot3_einsum, dot3_fma
+from micronav.simulation._kernels import hermite_row as _hermite_row
 from micronav.simulation._kernels import pairwise_sum
 
 _MAX_F = 1.7976931348623157e308  # np.nan_to_num's replacement of +inf
@@ -291,34 +292,6 @@ def query_offsets(occ, p, s_tx, s0, node_s, rows_nodes, off_nodes, off, amb):
                 n_amb += 1
             q += 1
     return n_amb
-
-
-@njit(cache=True, inline="always")
-def _hermite_row(s0, node_s, pos, vel, clk, drift, p, s, with_rate, out):
-    """_SatTable.eval (kernels.sat_table_eval) of one query: out[0:3] pos, [3:6] vel, [6] clk,
-    [7] drift (only pos without ``with_rate``)."""
-    n = pos.shape[0]
-    h = node_s
-    x = (s - s0) / node_s
-    i = np.int64(np.floor(x))
-    if i < 0:
-        i = 0
-    elif i > n - 2:
-        i = n - 2
-    u = x - i
-    u2, u3 = u * u, u * u * u
-    h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
-    for c in range(3):
-        out[c] = (h00 * pos[i, p, c] + h10 * h * vel[i, p, c] + h01 * pos[i + 1, p, c]
-                  + h11 * h * vel[i + 1, p, c]) * 1.0
-    if with_rate:
-        d00, d10, d01, d11 = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u
-        sc = 1.0 / h
-        for c in range(3):
-            out[3 + c] = (d00 * pos[i, p, c] + d10 * h * vel[i, p, c] + d01 * pos[i + 1, p, c]
-                          + d11 * h * vel[i + 1, p, c]) * sc
-        out[6] = (h00 * clk[i, p] + h10 * h * drift[i, p] + h01 * clk[i + 1, p] + h11 * h * drift[i + 1, p]) * 1.0
-        out[7] = (d00 * clk[i, p] + d10 * h * drift[i, p] + d01 * clk[i + 1, p] + d11 * h * drift[i + 1, p]) * sc
 
 
 @njit(cache=True)

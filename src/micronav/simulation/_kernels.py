@@ -713,7 +713,9 @@ def sat_table_eval(s0, node_s, pos, vel, clk, drift, valid, p, s, pos_only, pos_
 
 
 @njit(cache=True, inline="always")
-def _hermite_pos(s0, node_s, pos, vel, p, s, out):
+def hermite_row(s0, node_s, pos, vel, clk, drift, p, s, with_rate, out):
+    """_SatTable.eval (:func:`sat_table_eval`) of one query: out[0:3] pos, [3:6] vel, [6] clk,
+    [7] drift (only pos without ``with_rate``)."""
     n = pos.shape[0]
     h = node_s
     x = (s - s0) / node_s
@@ -726,7 +728,16 @@ def _hermite_pos(s0, node_s, pos, vel, p, s, out):
     u2, u3 = u * u, u * u * u
     h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
     for c in range(3):
-        out[c] = (h00 * pos[i, p, c] + h10 * h * vel[i, p, c] + h01 * pos[i + 1, p, c] + h11 * h * vel[i + 1, p, c]) * 1.0
+        out[c] = (h00 * pos[i, p, c] + h10 * h * vel[i, p, c] + h01 * pos[i + 1, p, c]
+                  + h11 * h * vel[i + 1, p, c]) * 1.0
+    if with_rate:
+        d00, d10, d01, d11 = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u
+        sc = 1.0 / h
+        for c in range(3):
+            out[3 + c] = (d00 * pos[i, p, c] + d10 * h * vel[i, p, c] + d01 * pos[i + 1, p, c]
+                          + d11 * h * vel[i + 1, p, c]) * sc
+        out[6] = (h00 * clk[i, p] + h10 * h * drift[i, p] + h01 * clk[i + 1, p] + h11 * h * drift[i + 1, p]) * 1.0
+        out[7] = (d00 * clk[i, p] + d10 * h * drift[i, p] + d01 * clk[i + 1, p] + d11 * h * drift[i + 1, p]) * sc
 
 
 @njit(cache=True)
@@ -738,7 +749,7 @@ def light_time(s0, node_s, pos, vel, p, s_rx, pos_rx, omega, c_light, tau0, n_it
         for c in range(p.shape[1]):
             t = tau0
             for _ in range(n_iter):
-                _hermite_pos(s0, node_s, pos, vel, p[m, c], s_rx[m] - t, ps)
+                hermite_row(s0, node_s, pos, vel, pos[:, :, 0], pos[:, :, 0], p[m, c], s_rx[m] - t, False, ps)
                 th = omega * t
                 cs, sn = math.cos(th), math.sin(th)
                 d0 = (cs * ps[0] + sn * ps[1]) - pos_rx[m, 0]
