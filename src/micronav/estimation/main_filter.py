@@ -1605,7 +1605,6 @@ def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev
                    fde.w_threshold if on else 0.0, fde.cusum_k if on else 0.0, fde.cusum_h if on else math.inf,
                    fde.bias_z if on else math.inf, flt._pr_infl, 0.0, C_LIGHT, *flt._lever_gnss, 0.0,
                    earth.A, earth.B, earth.E2])
-    cf[24] = 0.0  # unused slot (omega_e is an array below)
     ci = np.array([cfg.imu_per_step, LAYOUT.n, cfg.min_satellites, fde.max_exclusions if on else 0,
                    int(cfg.use_pseudorange_rate), int(cfg.prr_clock_mean_rate), int(cfg.floor_elevation_scaling)],
                   dtype=np.int64)
