@@ -3,15 +3,13 @@ fails with the documented error type, never a crash or a hang (issue 5, item 6).
 
 from pathlib import Path
 
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from micronav import scenario
 from micronav.gnss import precise, rinex
 
-_CANDIDATES = [Path(__file__).resolve().parents[2] / "shared" / "data" / "gnss", Path("/work/shared/data/gnss")]
-DATA = next((p for p in _CANDIDATES if p.is_dir()), _CANDIDATES[-1])
+DATA = Path(__file__).resolve().parent / "data" / "gnss"  # real data carried by the repository (tests/data/README.md)
 BUILTIN_TOML = scenario._builtin_text("paper-fig6")
 PACKAGED_NAV = Path(rinex.__file__).parent / "data" / "brdc1820.10n"
 
@@ -78,7 +76,6 @@ def test_rinex_nav_reader_mangled(tmp_path, data):
         pass
 
 
-@pytest.mark.skipif(not (DATA / "07590920.05o").exists(), reason=f"real data not found under {DATA}")
 @SETTINGS
 @given(data=st.data())
 def test_rinex_obs_reader_mangled(tmp_path, data):
@@ -91,7 +88,6 @@ def test_rinex_obs_reader_mangled(tmp_path, data):
         pass
 
 
-@pytest.mark.skipif(not (DATA / "igs15904.sp3").exists(), reason=f"real data not found under {DATA}")
 @SETTINGS
 @given(data=st.data())
 def test_sp3_reader_mangled(tmp_path, data):

@@ -3,8 +3,8 @@
 Tiers: closed forms (circular orbit, Klobuchar floor / peak, Saastamoinen zenith), identities
 (velocity = d position / dt, week crossover), reader round trips against georinex, real IGS
 data (broadcast vs precise with bounds a GPS engineer accepts for 2010), error messages.
-Real-data tests skip when /work/shared/data/gnss is absent; the packaged brdc copy is always
-there.
+The real data live in tests/data/gnss/ (origin and licence in tests/data/README.md); a
+real-data test never skips.
 """
 
 from __future__ import annotations
@@ -23,14 +23,14 @@ from micronav.gnss.ephemeris import MU_GPS, OMEGA_E_GPS, BroadcastEphemeris, kep
 from micronav.gnss.precise import compare_broadcast, read_rinex_clock, read_sp3
 from micronav.gnss.rinex import EphemerisTable, RinexError, read_nav, read_obs
 
-DATA = Path("/work/shared/data/gnss")
+DATA = Path(__file__).resolve().parent / "data" / "gnss"  # real data carried by the repository (tests/data/README.md)
 WEEK_1590 = 1590  # 2010-07-01 is day 4 of GPS week 1590
 T0_1590 = 4 * 86400.0  # 2010-07-01 00:00 GPS, seconds of week
 
 
 def _need_data():
-    if not DATA.is_dir():
-        pytest.skip(f"real GNSS data directory {DATA} is missing (see /work/shared/data/README.md)")
+    # the data are part of the repository: a missing directory is a broken checkout, not a skip
+    assert DATA.is_dir(), f"real GNSS data directory {DATA} is missing (see tests/data/README.md)"
 
 
 @pytest.fixture(scope="session")

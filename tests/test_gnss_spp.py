@@ -23,14 +23,12 @@ from micronav.gnss.models import earth_rotation, elevation_azimuth, tropo_delay_
 from micronav.gnss.rinex import ObsData, read_nav, read_obs
 from micronav.gnss.spp import CSV_COLUMNS, dops, run_spp, solve_spp, summary_text
 
-DATA = Path("/work/shared/data/gnss")
+DATA = Path(__file__).resolve().parent / "data" / "gnss"  # real data carried by the repository (tests/data/README.md)
 HEADER_POS_E = np.array([-3976219.5082, 3382372.5671, 3652512.9849])
 
 
 @pytest.fixture(scope="module")
 def real(tmp_path_factory):
-    if not DATA.is_dir():
-        pytest.skip(f"real GNSS data directory {DATA} is missing (see /work/shared/data/README.md)")
     out = tmp_path_factory.mktemp("spp") / "spp.csv"
     res = run_spp(DATA / "07590920.05o", DATA / "07590920.05n", out_csv=out)
     return res, out
