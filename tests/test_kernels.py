@@ -1,9 +1,14 @@
 """The numba kernels against their plain numpy/scipy references (docs/performance.md).
 
-On the machines we use the kernels repeat the references bit for bit (same operations, BLAS
-products as FMA chains, einsum's lane order); elsewhere numpy's own SIMD and BLAS paths may
-round differently, so the checks here allow a few ulps (``_same``), and the bit-for-bit
-figure is reported by ``benchmarks/check_identity.py``. Fixed seeds, small inputs.
+The kernels repeat the references' operations (BLAS products as FMA chains, einsum's lane
+order), so on some CPUs they agree bit for bit; but the rounding of numpy's SIMD and BLAS paths
+depends on the CPU (FMA, vector width, the OpenBLAS kernel picked at run time), so the checks
+allow a stated number of ulps of the array's scale (``_same``: 4e-15 relative, ~18 ulps, for
+element-wise chains of a few operations; looser bounds where a test says why). Exact equality
+is asserted only where the algorithm guarantees it: integer and boolean outputs, a zero error
+added to a value, or the same IEEE operations in the same order on both sides. The bit-for-bit
+figure of a whole run is ``benchmarks/check_identity.py``'s (docs/performance.md says how to
+read it on another CPU). Fixed seeds, small inputs.
 """
 
 import dataclasses
@@ -30,7 +35,8 @@ RTOL = 4e-15  # a few ulps
 
 
 def _same(a, b, rtol=RTOL, scale=None):
-    """Equal to a few ulps of the array's scale (exact on the machines we use)."""
+    """Equal to ``rtol`` of the array's scale (default ~18 ulps): rounding differences of
+    the CPU's floating-point path, nothing more."""
     a, b = np.asarray(a), np.asarray(b)
     assert a.shape == b.shape and a.dtype == b.dtype
     if a.dtype.kind in "biu":

@@ -28,6 +28,7 @@ from micronav.estimation.measurements.pseudorange import ChannelContext, Pseudor
 from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
 
 from _nees import NEES_DOF, handover_errors, handover_nees
+from _tolerance import assert_covariance_close, assert_state_close
 
 L = mf.LAYOUT
 LEVER_GNSS = np.array([0.8, 1.4, -0.3])
@@ -547,12 +548,13 @@ def test_sequential_update_kernel_matches_scalar_update_in_joseph_form():
         flag, z, S, nis = K.sequential_update(dx1, P1, H, y, R, gate)
         dx2, P2, (flag2, z2, S2, nis2) = K.sequential_update_reference(dx, P, H, y, R, gate)
         np.testing.assert_array_equal(flag, flag2)
-        d = np.sqrt(np.outer(np.diag(P2), np.diag(P2)))
-        assert np.max(np.abs(P1 - P2) / d) < 1e-10
-        np.testing.assert_allclose(dx1, dx2, rtol=1e-9, atol=1e-12 * scales.max())
-        np.testing.assert_allclose(z, z2, rtol=1e-9)
-        assert nis == pytest.approx(nis2, rel=1e-10)
-        assert np.array_equal(P1, P1.T)
+        # rounding of m scalar updates only (tests/_tolerance.py); z and the NIS are
+        # normalised innovations, compared to the same bound
+        assert_covariance_close(P1, P2, m)
+        assert_state_close(dx1, dx2, P2, m)
+        np.testing.assert_allclose(z, z2, rtol=0, atol=max(1.0, np.abs(z2).max()) * 1e3 * m * n * 2.2e-16)
+        assert nis == pytest.approx(nis2, rel=1e3 * m * n * 2.2e-16)
+        assert np.array_equal(P1, P1.T)  # the kernel symmetrises by construction
     assert (flag == K.GATED).sum() >= 1 or gate == math.inf
     # fewer columns than states: the missing ones are zero
     f1, _, _, _ = K.sequential_update(dx.copy(), P.copy(), H[:, :19], y, R, math.inf)
@@ -576,9 +578,9 @@ def test_propagation_kernels_match_the_numpy_reference(kernel_filter, structured
     assert K.structure_ok(f._F0, f._idx)
     a = K.propagate_covariance(*args, structured=structured)
     b = K.propagate_covariance_reference(*args)
-    d = np.sqrt(np.outer(np.diag(b), np.diag(b)))
-    assert np.max(np.abs(a - b) / d) < 1e-12
-    assert np.array_equal(a, a.T)
+    # Kst steps of Phi P Phi^T + Qd: rounding only, bounded as for Kst updates (tests/_tolerance.py)
+    assert_covariance_close(a, b, Kst)
+    assert np.array_equal(a, a.T)  # the kernel symmetrises by construction
 
 
 def test_prediction_input_kernels_match_the_numpy_reference():
@@ -589,6 +591,7 @@ def test_prediction_input_kernels_match_the_numpy_reference():
     ba, bg = rng.standard_normal(3) * 1e-3, rng.standard_normal(3) * 1e-6
     for a, b in zip(K.compensate_increments(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500),
                     K.compensate_increments_reference(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500)):
+        # a handful of flops per element: 1e-14 is ~45 ulps
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-18)
     C = rotations.rotvec_to_dcm(rng.standard_normal((n + 1, 3)))
     fsf = rng.standard_normal((n, 3))
@@ -596,7 +599,7 @@ def test_prediction_input_kernels_match_the_numpy_reference():
     out = K.step_inputs(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
     ref = K.step_inputs_reference(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
     assert out[0].shape == (11, 3)
-    for a, b in zip(out, ref):
+    for a, b in zip(out, ref):  # sums over the step's samples and 3x3 products: ~4500 ulps allowed
         np.testing.assert_allclose(a, b, rtol=1e-12)
 
 
@@ -619,8 +622,12 @@ def test_measurement_row_kernels_match_the_models(jac_setup, mean_rate):
         b = rm.linearize_epoch(ctx, o, 0)
         y, H, R, ch = K.pseudorange_rate_rows(ctx, o, 0, LEVER_GNSS * 5.0, 0.05, True, 10 * DEG, mean_rate, cols, L.n)
         np.testing.assert_array_equal(ch, b.channel)
-        np.testing.assert_allclose(y, b.y, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(H, b.H, rtol=1e-10, atol=1e-13)
+        # physical units: the mean rate takes the 3e4 m clock term over the 0.1 s interval, whose
+        # ulp is 4e-11 m/s; 1e-8 m/s is ~250 such ulps and 6 orders below the 0.05 m/s noise.
+        # H rows are unit vectors and lever-arm terms of order 1: 1e-12 is ~4500 ulps, and a
+        # wrong or missing term shows as >= 1e-6 (the finite-difference test above)
+        np.testing.assert_allclose(y, b.y, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(H, b.H, rtol=0, atol=1e-12 * np.abs(b.H).max())
         np.testing.assert_allclose(R, b.R, rtol=1e-14)
 
 
@@ -699,11 +706,13 @@ def test_epoch_update_kernel_matches_the_reference(kernel_filter):
             out.append((res, P1, dx1, gp, gn))
         (r1, P1, dx1, gp1, gn1), (r2, P2, dx2, gp2, gn2) = out
         assert r1[0] == r2[0], trial
-        for a, b in zip(r1[1:], r2[1:]):
-            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
-        d = np.sqrt(np.outer(np.diag(P2), np.diag(P2)))
-        assert np.max(np.abs(P1 - P2) / d) < 1e-10
-        np.testing.assert_allclose(dx1, dx2, rtol=1e-8, atol=1e-14)
+        # the epoch's scalar updates: m pseudoranges, mr rates, 2 altimeter samples and one
+        # range-bias slot each; rounding only (tests/_tolerance.py)
+        k = m + mr + 2 + m
+        for a, b in zip(r1[1:], r2[1:]):  # test statistics and normalised innovations
+            np.testing.assert_allclose(a, b, rtol=1e3 * k * n * 2.2e-16, atol=1e-12)
+        assert_covariance_close(P1, P2, k)
+        assert_state_close(dx1, dx2, P2, k)
         np.testing.assert_allclose(gp1, gp2, rtol=1e-12)
         np.testing.assert_allclose(gn1, gn2, rtol=1e-12)
 
