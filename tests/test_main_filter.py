@@ -516,7 +516,12 @@ def test_altimeter_samples_join_the_next_gnss_epoch():
 
 
 # ----------------------------------------------------------------------------- numba kernels vs numpy references
-from micronav.estimation import _kernels as K  # noqa: E402
+from micronav.estimation import _geo_kernels as GEO  # noqa: E402
+from micronav.estimation import kalman_update as KU  # noqa: E402
+from micronav.estimation import propagation as PG  # noqa: E402
+from micronav.estimation.integrity import epoch_test  # noqa: E402
+from micronav.estimation.measurements.pseudorange import pseudorange_rows  # noqa: E402
+from micronav.estimation.measurements.pseudorange_rate import pseudorange_rate_rows  # noqa: E402
 from micronav.estimation.integrity import FdeConfig, epoch_consistency  # noqa: E402
 
 
@@ -545,8 +550,8 @@ def test_sequential_update_kernel_matches_scalar_update_in_joseph_form():
     y[3] = 1e3  # gated
     for gate in (3.0, math.inf):
         dx1, P1 = dx.copy(), P.copy()
-        flag, z, S, nis = K.sequential_update(dx1, P1, H, y, R, gate)
-        dx2, P2, (flag2, z2, S2, nis2) = K.sequential_update_reference(dx, P, H, y, R, gate)
+        flag, z, S, nis = KU.sequential_update(dx1, P1, H, y, R, gate)
+        dx2, P2, (flag2, z2, S2, nis2) = KU.sequential_update_reference(dx, P, H, y, R, gate)
         np.testing.assert_array_equal(flag, flag2)
         # rounding of m scalar updates only (tests/_tolerance.py); z and the NIS are
         # normalised innovations, compared to the same bound
@@ -555,10 +560,10 @@ def test_sequential_update_kernel_matches_scalar_update_in_joseph_form():
         np.testing.assert_allclose(z, z2, rtol=0, atol=max(1.0, np.abs(z2).max()) * 1e3 * m * n * 2.2e-16)
         assert nis == pytest.approx(nis2, rel=1e3 * m * n * 2.2e-16)
         assert np.array_equal(P1, P1.T)  # the kernel symmetrises by construction
-    assert (flag == K.GATED).sum() >= 1 or gate == math.inf
+    assert (flag == KU.GATED).sum() >= 1 or gate == math.inf
     # fewer columns than states: the missing ones are zero
-    f1, _, _, _ = K.sequential_update(dx.copy(), P.copy(), H[:, :19], y, R, math.inf)
-    _, _, (f2, _, _, _) = K.sequential_update_reference(dx, P, H[:, :19], y, R, math.inf)
+    f1, _, _, _ = KU.sequential_update(dx.copy(), P.copy(), H[:, :19], y, R, math.inf)
+    _, _, (f2, _, _, _) = KU.sequential_update_reference(dx, P, H[:, :19], y, R, math.inf)
     np.testing.assert_array_equal(f1, f2)
 
 
@@ -575,9 +580,9 @@ def test_propagation_kernels_match_the_numpy_reference(kernel_filter, structured
     grad = rng.standard_normal((3, 3)) * 1e-6
     decay, qd = rng.uniform(0.99, 1.0, n - L.n), rng.uniform(0.0, 1e-3, n - L.n)
     args = (P, f._F0, f._idx, grad, fsf, C, dts, dts.sum(), f._q, 1e-6, 1e-9, decay, qd)
-    assert K.structure_ok(f._F0, f._idx)
-    a = K.propagate_covariance(*args, structured=structured)
-    b = K.propagate_covariance_reference(*args)
+    assert PG.structure_ok(f._F0, f._idx)
+    a = PG.propagate_covariance(*args, structured=structured)
+    b = PG.propagate_covariance_reference(*args)
     # Kst steps of Phi P Phi^T + Qd: rounding only, bounded as for Kst updates (tests/_tolerance.py)
     assert_covariance_close(a, b, Kst)
     assert np.array_equal(a, a.T)  # the kernel symmetrises by construction
@@ -589,15 +594,15 @@ def test_prediction_input_kernels_match_the_numpy_reference():
     t = 5.0 + np.cumsum(np.r_[0.0, np.full(n, 0.005)])
     dth, dv = rng.standard_normal((n, 3)) * 1e-3, rng.standard_normal((n, 3)) * 0.05
     ba, bg = rng.standard_normal(3) * 1e-3, rng.standard_normal(3) * 1e-6
-    for a, b in zip(K.compensate_increments(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500),
-                    K.compensate_increments_reference(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500)):
+    for a, b in zip(PG.compensate_increments(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500),
+                    PG.compensate_increments_reference(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500)):
         # a handful of flops per element: 1e-14 is ~45 ulps
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-18)
     C = rotations.rotvec_to_dcm(rng.standard_normal((n + 1, 3)))
     fsf = rng.standard_normal((n, 3))
     g = np.array([0.0, 0.0, -9.8])
-    out = K.step_inputs(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
-    ref = K.step_inputs_reference(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
+    out = PG.step_inputs(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
+    ref = PG.step_inputs_reference(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
     assert out[0].shape == (11, 3)
     for a, b in zip(out, ref):  # sums over the step's samples and 3x3 products: ~4500 ulps allowed
         np.testing.assert_allclose(a, b, rtol=1e-12)
@@ -612,7 +617,7 @@ def test_measurement_row_kernels_match_the_models(jac_setup, mean_rate):
     for o in (obs, absent):
         pm = PseudorangeModel(L, LEVER_GNSS * 5.0, 1.0, True, 10 * DEG, noise_inflation=2.0)
         b = pm.linearize_epoch(ctx, o, 0)
-        y, H, R, ch = K.pseudorange_rows(ctx, o, 0, LEVER_GNSS * 5.0, 1.0, True, 10 * DEG, cols, L.n + 4, 2.0)
+        y, H, R, ch = pseudorange_rows(ctx, o, 0, LEVER_GNSS * 5.0, 1.0, True, 10 * DEG, cols, L.n + 4, 2.0)
         np.testing.assert_array_equal(ch, b.channel)
         np.testing.assert_allclose(y, b.y, rtol=1e-12, atol=1e-7)
         np.testing.assert_allclose(H[:, : L.n], b.H, rtol=1e-12, atol=1e-14)
@@ -620,7 +625,7 @@ def test_measurement_row_kernels_match_the_models(jac_setup, mean_rate):
         np.testing.assert_allclose(R, b.R, rtol=1e-14)
         rm = PseudorangeRateModel(L, LEVER_GNSS * 5.0, 0.05, True, 10 * DEG, mean_rate)
         b = rm.linearize_epoch(ctx, o, 0)
-        y, H, R, ch = K.pseudorange_rate_rows(ctx, o, 0, LEVER_GNSS * 5.0, 0.05, True, 10 * DEG, mean_rate, cols, L.n)
+        y, H, R, ch = pseudorange_rate_rows(ctx, o, 0, LEVER_GNSS * 5.0, 0.05, True, 10 * DEG, mean_rate, cols, L.n)
         np.testing.assert_array_equal(ch, b.channel)
         # physical units: the mean rate takes the 3e4 m clock term over the 0.1 s interval, whose
         # ulp is 4e-11 m/s; 1e-8 m/s is ~250 such ulps and 6 orders below the 0.05 m/s noise.
@@ -635,13 +640,13 @@ def test_small_kernels_match_their_twins():
     rng = np.random.default_rng(4)
     for _ in range(5):
         p = earth.geodetic_to_ecef(rng.uniform(-1.5, 1.5), rng.uniform(-3, 3), rng.uniform(-100, 2e4))
-        np.testing.assert_allclose(K.ecef_to_geodetic(p), [float(v) for v in earth.ecef_to_geodetic(p)], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(GEO.ecef_to_geodetic(p), [float(v) for v in earth.ecef_to_geodetic(p)], rtol=0, atol=1e-9)
         v, C = rng.standard_normal(3) * 10.0 ** rng.uniform(-12, -1), rotations.rotvec_to_dcm(rng.standard_normal(3))
-        np.testing.assert_allclose(K.rotate_left(v, C), rotations.rotvec_to_dcm(v) @ C, atol=2e-16)
+        np.testing.assert_allclose(GEO.rotate_left(v, C), rotations.rotvec_to_dcm(v) @ C, atol=2e-16)
     H = np.where(rng.random((6, 25)) < 0.4, rng.standard_normal((6, 25)), 0.0)
     P = _spd(rng, 25, np.ones(25))
     R = rng.uniform(0.1, 1.0, 6)
-    np.testing.assert_allclose(K.innovation_covariance(H, P, R), H @ P @ H.T + np.diag(R), rtol=1e-12)
+    np.testing.assert_allclose(KU.innovation_covariance(H, P, R), H @ P @ H.T + np.diag(R), rtol=1e-12)
 
 
 def test_epoch_test_kernel_matches_the_reference():
@@ -657,7 +662,7 @@ def test_epoch_test_kernel_matches_the_reference():
         if trial % 5 == 0 and m > 2:
             nu[: m // 2 + 1] += 40.0  # most rows: no single culprit
         ref = epoch_consistency(nu, S, 1e-4, 4.0, 2)
-        excl, T, thr, ok, w = K.epoch_test(nu, S, chi2_tab, 4.0, 2)
+        excl, T, thr, ok, w = epoch_test(nu, S, chi2_tab, 4.0, 2)
         assert excl == ref.excluded and ok == ref.ok and T == pytest.approx(ref.T, rel=1e-9)
         np.testing.assert_allclose(w, ref.w, rtol=1e-9)
 
@@ -697,7 +702,7 @@ def test_epoch_update_kernel_matches_the_reference(kernel_filter):
         ya, Ra = rng.standard_normal(2), np.full(2, 0.25)
         rb, s2 = rng.standard_normal(n - n0) * 0.3, np.full(n - n0, 1.5)
         out = []
-        for fn in (K.epoch_update, K.epoch_update_reference):
+        for fn in (KU.epoch_update, KU.epoch_update_reference):
             P1, dx1 = P.copy(), dx.copy()
             gp, gn = np.zeros(64), np.zeros(64)
             gp[prn[0]] = 14.9 if trial % 6 == 5 else 0.0  # an alarm for this one

@@ -42,6 +42,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from scipy.stats import chi2
 
 from micronav.core.types import ImuSamples
@@ -531,3 +532,72 @@ def gnss_epoch_order(t) -> tuple[np.ndarray, list]:
         keep.append(k)
         last = tk
     return np.asarray(keep, dtype=int), events
+
+
+# ---------------------------------------------------------------------------------- compiled epoch test
+@njit(cache=True)
+def _epoch_test_kernel(nu, S, thr, w_thr, max_excl, excluded, w_first):
+    m = nu.shape[0]
+    alive = np.ones(m, dtype=np.bool_)
+    n_alive = m
+    n_excl = 0
+    T = 0.0
+    threshold = 0.0
+    for i in range(m):
+        w_first[i] = np.nan
+    for it in range(max_excl + 1):
+        if n_alive == 0:
+            return n_excl, 0.0, 0.0, True
+        rows = np.empty(n_alive, dtype=np.int64)
+        c = 0
+        for i in range(m):
+            if alive[i]:
+                rows[c] = i
+                c += 1
+        Ss = np.empty((n_alive, n_alive))
+        v = np.empty(n_alive)
+        for a in range(n_alive):
+            v[a] = nu[rows[a]]
+            for b in range(n_alive):
+                Ss[a, b] = S[rows[a], rows[b]]
+        Sinv = np.linalg.inv(Ss)
+        av = Sinv @ v
+        T = 0.0
+        for a in range(n_alive):
+            T += v[a] * av[a]
+        threshold = thr[n_alive]
+        if T <= threshold:
+            return n_excl, T, threshold, True
+        best = -1
+        wbest = 0.0
+        for a in range(n_alive):
+            d = Sinv[a, a]
+            w = av[a] / np.sqrt(d) if d > 0.0 else 0.0
+            if it == 0:
+                w_first[rows[a]] = w
+            if abs(w) > abs(wbest) or best < 0:
+                wbest = w
+                best = a
+        if it == max_excl or n_alive < 2:
+            break
+        if abs(wbest) < w_thr:
+            break
+        alive[rows[best]] = False
+        excluded[n_excl] = rows[best]
+        n_excl += 1
+        n_alive -= 1
+    return n_excl, T, threshold, False
+
+
+def epoch_test(nu, S, thresholds, w_threshold: float, max_exclusions: int):
+    """Numba twin of :func:`epoch_consistency`, with the
+    chi-square thresholds given per degree of freedom (``thresholds[m]``). Returns
+    ``(excluded rows, T, threshold, ok, w of the first pass)``."""
+    m = len(nu)
+    excluded = np.empty(max(m, 1), dtype=np.int64)
+    w = np.empty(m)
+    n_excl, T, thr, ok = _epoch_test_kernel(np.asarray(nu, dtype=float), np.ascontiguousarray(S, dtype=float),
+                                            np.asarray(thresholds, dtype=float), float(w_threshold),
+                                            int(max_exclusions), excluded, w)
+    return excluded[:n_excl].tolist(), float(T), float(thr), bool(ok), w
+

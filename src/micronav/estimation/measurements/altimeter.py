@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from micronav.estimation._kernels import ecef_to_geodetic
+from micronav.estimation._geo_kernels import ecef_to_geodetic
 from micronav.estimation.layout import StateLayout
 from micronav.estimation.measurements.base import Linearized
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from micronav.core.types import GnssObservations
 from micronav.core.units import C_LIGHT, DEG
@@ -154,3 +155,70 @@ class PseudorangeModel:
         if not self.usable(context.obs, context.epoch)[context.channel]:
             return None
         return self.linearize_epoch(context.nav, context.obs, context.epoch, [context.channel]).rows()[0]
+
+
+# ---------------------------------------------------------------------------------- compiled rows
+@njit(cache=True)
+def _floor_scale(el, enabled):
+    if not enabled or not np.isfinite(el):
+        return 1.0
+    return 1.0 / np.sin(max(el, 10.0 * np.pi / 180.0))
+
+
+@njit(cache=True)
+def _pr_rows_kernel(pos, C, clk, lever, prn, sat_pos, sat_clk, iono, tropo, el, pr, sig, floor, scaling, mask,
+                    cols, c_light, infl, ch_out, y, H, R):
+    S = prn.shape[0]
+    le0 = C[0, 0] * lever[0] + C[0, 1] * lever[1] + C[0, 2] * lever[2]
+    le1 = C[1, 0] * lever[0] + C[1, 1] * lever[1] + C[1, 2] * lever[2]
+    le2 = C[2, 0] * lever[0] + C[2, 1] * lever[1] + C[2, 2] * lever[2]
+    r0, r1, r2 = pos[0] + le0, pos[1] + le1, pos[2] + le2
+    ip, ia, icb = cols[0], cols[2], cols[4]
+    m = 0
+    for s in range(S):
+        if prn[s] < 0 or not (np.isfinite(pr[s]) and np.isfinite(sig[s]) and np.isfinite(sat_clk[s])
+                              and np.isfinite(iono[s]) and np.isfinite(tropo[s])):
+            continue
+        if not (np.isfinite(sat_pos[s, 0]) and np.isfinite(sat_pos[s, 1]) and np.isfinite(sat_pos[s, 2])):
+            continue
+        if np.isfinite(el[s]) and el[s] < mask:
+            continue
+        d0, d1, d2 = r0 - sat_pos[s, 0], r1 - sat_pos[s, 1], r2 - sat_pos[s, 2]
+        rho = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        u0, u1, u2 = d0 / rho, d1 / rho, d2 / rho
+        h = rho + clk - c_light * sat_clk[s] + iono[s] + tropo[s]
+        for j in range(H.shape[1]):
+            H[m, j] = 0.0
+        H[m, ip], H[m, ip + 1], H[m, ip + 2] = u0, u1, u2
+        # u x (C l)
+        H[m, ia] = u1 * le2 - u2 * le1
+        H[m, ia + 1] = u2 * le0 - u0 * le2
+        H[m, ia + 2] = u0 * le1 - u1 * le0
+        H[m, icb] = 1.0
+        f = floor * _floor_scale(el[s], scaling)
+        R[m] = infl * sig[s] * sig[s] + f * f
+        y[m] = h - pr[s]
+        ch_out[m] = s
+        m += 1
+    return m
+
+
+
+def pseudorange_rows(nav, obs, k, lever_b, floor_m, elevation_scaling, elevation_mask_rad, cols, n_cols,
+                     noise_inflation=1.0):
+    """The usable pseudoranges of epoch ``k`` as rows ``(y, H, R, channel)`` with ``n_cols``
+    columns (numba twin of
+    :meth:`~micronav.estimation.measurements.pseudorange.PseudorangeModel.linearize_epoch`);
+    ``cols`` the indices of pos, vel, att, bg, clock_bias, clock_drift, clock_bias_prev;
+    ``noise_inflation`` multiplies the receiver's variance."""
+    S = obs.prn.shape[1]
+    y, R = np.empty(S), np.empty(S)
+    H = np.empty((S, n_cols))
+    ch = np.empty(S, dtype=np.int64)
+    m = _pr_rows_kernel(np.asarray(nav.pos_e, dtype=float), np.ascontiguousarray(nav.C_e_b, dtype=float),
+                        float(nav.clock_bias_m), np.asarray(lever_b, dtype=float), obs.prn[k], obs.sat_pos_e[k],
+                        obs.sat_clk_s[k], obs.iono_m[k], obs.tropo_m[k], obs.elevation[k], obs.pseudorange_m[k],
+                        obs.sigma_pr_m[k], float(floor_m), bool(elevation_scaling), float(elevation_mask_rad),
+                        cols, C_LIGHT, float(noise_inflation), ch, y, H, R)
+    return y[:m], H[:m], R[:m], ch[:m]
+

@@ -39,6 +39,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from micronav.core import earth
 from micronav.core.types import GnssObservations
@@ -48,6 +49,7 @@ from micronav.estimation.measurements.base import Linearized
 from micronav.estimation.measurements.pseudorange import (
     ChannelContext,
     LinearizedBatch,
+    _floor_scale,
     cross_rows,
     floor_scale,
     line_of_sight,
@@ -129,3 +131,100 @@ class PseudorangeRateModel:
             return None
         batch = self.linearize_epoch(context.nav, context.obs, context.epoch, [context.channel])
         return None if batch is None else batch.rows()[0]
+
+
+# ---------------------------------------------------------------------------------- compiled rows
+@njit(cache=True)
+def _prr_rows_kernel(pos, vel, C, omega, clk, clk_prev, interval, drift, mean_rate, lever, omega_e, prn, sat_pos,
+                     sat_vel, sat_drift, el, prr, sig, floor, scaling, mask, cols, c_light, ch_out, y, H, R):
+    S = prn.shape[0]
+    le = np.empty(3)
+    for i in range(3):
+        le[i] = C[i, 0] * lever[0] + C[i, 1] * lever[1] + C[i, 2] * lever[2]
+    # omega x lever (body), rotated: w_e = C (omega x l)
+    wl0 = omega[1] * lever[2] - omega[2] * lever[1]
+    wl1 = omega[2] * lever[0] - omega[0] * lever[2]
+    wl2 = omega[0] * lever[1] - omega[1] * lever[0]
+    we = np.empty(3)
+    for i in range(3):
+        we[i] = C[i, 0] * wl0 + C[i, 1] * wl1 + C[i, 2] * wl2
+    # lever_e x Omega
+    lo0 = le[1] * omega_e[2] - le[2] * omega_e[1]
+    lo1 = le[2] * omega_e[0] - le[0] * omega_e[2]
+    lo2 = le[0] * omega_e[1] - le[1] * omega_e[0]
+    va0, va1, va2 = vel[0] + we[0] + lo0, vel[1] + we[1] + lo1, vel[2] + we[2] + lo2
+    r0, r1, r2 = pos[0] + le[0], pos[1] + le[1], pos[2] + le[2]
+    clock_rate = (clk - clk_prev) / interval if mean_rate else drift
+    ip, iv, ia, ibg, icb, icd, icp = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], cols[6]
+    m = 0
+    for s in range(S):
+        if prn[s] < 0 or not (np.isfinite(prr[s]) and np.isfinite(sig[s]) and np.isfinite(sat_drift[s])):
+            continue
+        ok = True
+        for i in range(3):
+            if not (np.isfinite(sat_pos[s, i]) and np.isfinite(sat_vel[s, i])):
+                ok = False
+        if not ok:
+            continue
+        if np.isfinite(el[s]) and el[s] < mask:
+            continue
+        d0, d1, d2 = r0 - sat_pos[s, 0], r1 - sat_pos[s, 1], r2 - sat_pos[s, 2]
+        rho = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        u0, u1, u2 = d0 / rho, d1 / rho, d2 / rho
+        vr0, vr1, vr2 = va0 - sat_vel[s, 0], va1 - sat_vel[s, 1], va2 - sat_vel[s, 2]
+        rate = u0 * vr0 + u1 * vr1 + u2 * vr2
+        h = rate + clock_rate - c_light * sat_drift[s]
+        g0, g1, g2 = (vr0 - u0 * rate) / rho, (vr1 - u1 * rate) / rho, (vr2 - u2 * rate) / rho
+        for j in range(H.shape[1]):
+            H[m, j] = 0.0
+        H[m, ip], H[m, ip + 1], H[m, ip + 2] = g0, g1, g2
+        H[m, iv], H[m, iv + 1], H[m, iv + 2] = u0, u1, u2
+        # g x a + u x w - (u x Omega) x a
+        x0 = u1 * omega_e[2] - u2 * omega_e[1]
+        x1 = u2 * omega_e[0] - u0 * omega_e[2]
+        x2 = u0 * omega_e[1] - u1 * omega_e[0]
+        H[m, ia] = (g1 * le[2] - g2 * le[1]) + (u1 * we[2] - u2 * we[1]) - (x1 * le[2] - x2 * le[1])
+        H[m, ia + 1] = (g2 * le[0] - g0 * le[2]) + (u2 * we[0] - u0 * we[2]) - (x2 * le[0] - x0 * le[2])
+        H[m, ia + 2] = (g0 * le[1] - g1 * le[0]) + (u0 * we[1] - u1 * we[0]) - (x0 * le[1] - x1 * le[0])
+        # (C^T u) x l
+        cu0 = C[0, 0] * u0 + C[1, 0] * u1 + C[2, 0] * u2
+        cu1 = C[0, 1] * u0 + C[1, 1] * u1 + C[2, 1] * u2
+        cu2 = C[0, 2] * u0 + C[1, 2] * u1 + C[2, 2] * u2
+        H[m, ibg] = cu1 * lever[2] - cu2 * lever[1]
+        H[m, ibg + 1] = cu2 * lever[0] - cu0 * lever[2]
+        H[m, ibg + 2] = cu0 * lever[1] - cu1 * lever[0]
+        if mean_rate:
+            H[m, icb] = 1.0 / interval
+            H[m, icp] = -1.0 / interval
+        else:
+            H[m, icd] = 1.0
+        f = floor * _floor_scale(el[s], scaling)
+        R[m] = sig[s] * sig[s] + f * f
+        y[m] = h - prr[s]
+        ch_out[m] = s
+        m += 1
+    return m
+
+
+
+def pseudorange_rate_rows(nav, obs, k, lever_b, floor_mps, elevation_scaling, elevation_mask_rad, mean_rate, cols,
+                          n_cols):
+    """The usable pseudorange rates of epoch ``k`` as rows ``(y, H, R, channel)`` (numba
+    twin of :meth:`~micronav.estimation.measurements.pseudorange_rate.PseudorangeRateModel.
+    linearize_epoch`); empty when the mean clock rate has no interval."""
+    S = obs.prn.shape[1]
+    if mean_rate and nav.rate_interval_s is None:
+        return np.empty(0), np.empty((0, n_cols)), np.empty(0), np.empty(0, dtype=np.int64)
+    y, R = np.empty(S), np.empty(S)
+    H = np.empty((S, n_cols))
+    ch = np.empty(S, dtype=np.int64)
+    interval = np.nan if nav.rate_interval_s is None else float(nav.rate_interval_s)
+    m = _prr_rows_kernel(np.asarray(nav.pos_e, dtype=float), np.asarray(nav.vel_e, dtype=float),
+                         np.ascontiguousarray(nav.C_e_b, dtype=float), np.asarray(nav.omega_ib_b, dtype=float),
+                         float(nav.clock_bias_m), float(nav.clock_bias_prev_m), interval, float(nav.clock_drift_mps),
+                         bool(mean_rate), np.asarray(lever_b, dtype=float), earth.OMEGA_IE_E, obs.prn[k],
+                         obs.sat_pos_e[k], obs.sat_vel_e[k], obs.sat_clk_drift[k], obs.elevation[k],
+                         obs.pseudorange_rate_mps[k], obs.sigma_prr_mps[k], float(floor_mps), bool(elevation_scaling),
+                         float(elevation_mask_rad), cols, C_LIGHT, ch, y, H, R)
+    return y[:m], H[:m], R[:m], ch[:m]
+

@@ -35,7 +35,10 @@ import math
 import numpy as np
 from numba import njit
 
-from micronav.estimation import _kernels as K
+from micronav.estimation import _geo_kernels as GEO
+from micronav.estimation import kalman_update as KU
+from micronav.estimation import propagation as PG
+from micronav.estimation.main_filter import correction_kernel as CK
 from micronav.estimation.strapdown import _strapdown_kernel
 from micronav.estimation.terrain_grid import grid_height
 
@@ -67,19 +70,19 @@ def matvec3(C, v, out):
 def _store_stats(st, row):
     """The epoch's :class:`~micronav.estimation.main_filter.UpdateStats` from the kernel's
     ``stats`` (the same numbers as ``main_filter._stats``), as floats."""
-    row[0] = float(int(st[K.ST_PR_USED]))
-    row[1] = float(int(st[K.ST_PR_REJ]))
-    row[2] = float(int(st[K.ST_PRR_USED]))
-    row[3] = float(int(st[K.ST_PRR_REJ]))
-    row[4] = float(int(st[K.ST_ALT_USED]))
-    row[5] = float(int(st[K.ST_ALT_REJ]))
-    row[6] = st[K.ST_NIS]
-    row[7] = float(int(st[K.ST_PR_USED] + st[K.ST_PRR_USED] + st[K.ST_ALT_USED]))
-    row[8] = float(int(st[K.ST_PR_EXCL]))
-    row[9] = float(int(st[K.ST_PRR_DISC]))
-    row[10] = st[K.ST_NIS_PR]
-    row[11] = st[K.ST_NIS_PRR]
-    row[12] = st[K.ST_NIS_ALT]
+    row[0] = float(int(st[KU.ST_PR_USED]))
+    row[1] = float(int(st[KU.ST_PR_REJ]))
+    row[2] = float(int(st[KU.ST_PRR_USED]))
+    row[3] = float(int(st[KU.ST_PRR_REJ]))
+    row[4] = float(int(st[KU.ST_ALT_USED]))
+    row[5] = float(int(st[KU.ST_ALT_REJ]))
+    row[6] = st[KU.ST_NIS]
+    row[7] = float(int(st[KU.ST_PR_USED] + st[KU.ST_PRR_USED] + st[KU.ST_ALT_USED]))
+    row[8] = float(int(st[KU.ST_PR_EXCL]))
+    row[9] = float(int(st[KU.ST_PRR_DISC]))
+    row[10] = st[KU.ST_NIS_PR]
+    row[11] = st[KU.ST_NIS_PRR]
+    row[12] = st[KU.ST_NIS_ALT]
 
 
 @njit(cache=True)
@@ -107,7 +110,7 @@ def _predict(k0, k1, imu_t, imu_dth, imu_dv, has_fill, gap, pos, vel, C, ba, bg,
             rb[s] *= decay[s]
     dth_c = np.empty((n_inc, 3))
     dv_c = np.empty((n_inc, 3))
-    K._compensate_kernel(t, imu_dth[k0:k1], imu_dv[k0:k1], fs[FS_T], ba, bg, inv_ta, inv_tg, dth_c, dv_c)
+    PG._compensate_kernel(t, imu_dth[k0:k1], imu_dv[k0:k1], fs[FS_T], ba, bg, inv_ta, inv_tg, dth_c, dv_c)
     sp = np.empty((n_inc + 1, 3))
     sv = np.empty((n_inc + 1, 3))
     sC = np.empty((n_inc + 1, 3, 3))
@@ -119,7 +122,7 @@ def _predict(k0, k1, imu_t, imu_dth, imu_dv, has_fill, gap, pos, vel, C, ba, bg,
     C_mid = np.empty((n_st, 3, 3))
     dts = np.empty(n_st)
     qq = np.empty(2)
-    K._step_inputs_kernel(t, sf, sC, dth_c, r, g_e, sfm_g, sfm_a, sfm_tau, fsf, C_mid, dts, qq)
+    PG._step_inputs_kernel(t, sf, sC, dth_c, r, g_e, sfm_g, sfm_a, sfm_tau, fsf, C_mid, dts, qq)
     q_att, q_vel = qq[0], qq[1]
     if has_fill:
         ga = gap_a * gap
@@ -127,7 +130,7 @@ def _predict(k0, k1, imu_t, imu_dth, imu_dv, has_fill, gap, pos, vel, C, ba, bg,
         q_vel += ga * ga
         q_att += gg * gg
     Pn = np.empty_like(P)
-    K._propagate_struct_kernel(P, F0, grad, fsf, C_mid, dts, DT, q, q_vel, q_att, decay, qd_b, Pn)
+    PG._propagate_struct_kernel(P, F0, grad, fsf, C_mid, dts, DT, q, q_vel, q_att, decay, qd_b, Pn)
     P[:, :] = Pn
     for i in range(3):
         pos[i] = sp[n_inc, i]
@@ -199,7 +202,7 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
         j = events[idx]
         jp = iv[IV_JPREV]
         if j > jp:
-            K._feedback_kernel(pos, vel, C, ba, bg, omega, sc, rb, dx, cols)
+            KU._feedback_kernel(pos, vel, C, ba, bg, omega, sc, rb, dx, cols)
             if iv[IV_GRAV_OK] != idx:
                 d0, d1, d2 = pos[0] - grad_at[0], pos[1] - grad_at[1], pos[2] - grad_at[2]
                 if not (math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < refresh_m - 1e-6):
@@ -274,7 +277,7 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
                 d = t_alt[ia] - fs[FS_T]
                 for i in range(3):
                     pa[i] = pos[i] + vel[i] * d + lever_e[i]
-                K._geodetic_kernel(pa, cf[30], cf[31], cf[32], geo)
+                GEO._geodetic_kernel(pa, cf[30], cf[31], cf[32], geo)
                 a_lat[m_a], a_lon[m_a], a_h[m_a] = geo[0], geo[1], geo[2]
                 a_ter[m_a] = grid_height(tg_lat0, tg_lon0, tg_dlat, tg_dlon, tg_h, geo[0], geo[1])
                 a_meas[m_a], a_sig[m_a] = h, sg
@@ -285,7 +288,7 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
             dx_cp[:] = dx
             sc_cp[:] = sc
             ex_f[0] = tp
-            status = K._correct_kernel(
+            status = CK._correct_kernel(
                 pos, vel, C, omega, sc, rb, P, dx, True, dt_ctx, interval, t, t - fs[FS_T], lever_gnss, omega_e,
                 c_light, cols, n0, prn, g_sp[k], g_sv[k], g_clk[k], g_drift[k], g_iono[k], g_tropo[k], g_el[k],
                 g_pr[k], g_prr[k], g_spr[k], g_sprr[k], g_phase[k], g_lock[k], pp, pph, pl, prev_valid, slot_ch,
@@ -296,16 +299,16 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
             ex_f[1] = interval
             iv[IV_EXIT_K] = k
             # ---- the post-conditions (else Python finishes the node)
-            if info[K.IN_SLIPS] > 0:
+            if info[CK.IN_SLIPS] > 0:
                 return EXIT_POST, idx
-            if mon_on and (info[K.IN_ALARMS] > 0 or info[K.IN_QUAR] > 0 or status == K.EPOCH_REJECTED
+            if mon_on and (info[CK.IN_ALARMS] > 0 or info[CK.IN_QUAR] > 0 or status == KU.EPOCH_REJECTED
                            or (flags & FL_REJ) != 0):
                 return EXIT_POST, idx
-            n_pr = int(st[K.ST_PR_USED] + st[K.ST_PR_REJ]) if status == K.EPOCH_OK else 0
+            n_pr = int(st[KU.ST_PR_USED] + st[KU.ST_PR_REJ]) if status == KU.EPOCH_OK else 0
             sky = 0 if n_pr == 0 else (1 if n_pr < 4 else 2)
             if sky != iv[IV_SKY]:
                 return EXIT_POST, idx
-            if use_rates != 0 and mean_rate != 0 and status == K.EPOCH_OK and math.isnan(interval) \
+            if use_rates != 0 and mean_rate != 0 and status == KU.EPOCH_OK and math.isnan(interval) \
                     and not math.isnan(tp):
                 return EXIT_POST, idx
             tot = 0.0
@@ -330,7 +333,7 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
             for c in range(S):
                 ep_z[e, c] = z_ch[c]
                 ep_bz[e, c] = bz_ch[c]
-            K._feedback_kernel(pos, vel, C, ba, bg, omega, sc, rb, dx, cols)
+            KU._feedback_kernel(pos, vel, C, ba, bg, omega, sc, rb, dx, cols)
             for i in range(3):
                 pos_out[j, i] = pos[i]
                 vel_out[j, i] = vel[i]
@@ -348,7 +351,7 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
             iv[IV_NEP] = e + 1
         # ---- handovers at this node
         for _ in range(ev_hand[idx]):
-            K._feedback_kernel(pos, vel, C, ba, bg, omega, sc, rb, dx, cols)
+            KU._feedback_kernel(pos, vel, C, ba, bg, omega, sc, rb, dx, cols)
             h = iv[IV_NHO]
             ho_t[h] = imu_t[nodes[j]]
             for i in range(3):

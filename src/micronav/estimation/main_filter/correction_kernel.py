@@ -1,0 +1,168 @@
+"""The fused correction of one main-filter node (spec section 5): the rows of every
+measurement of the node (the pseudoranges and rates of one receiver epoch, the altimeter
+samples joining it), the epoch update of :mod:`micronav.estimation.kalman_update` and the
+delayed clock state, in one compiled call (:func:`_correct_kernel`; the Python side of the
+node is :meth:`~.filter.MainFilter._node_fast`)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from micronav.estimation.kalman_update import ALARMED, _epoch_kernel
+from micronav.estimation.measurements.pseudorange import _pr_rows_kernel
+from micronav.estimation.measurements.pseudorange_rate import _prr_rows_kernel
+
+
+#: entries of the ``info`` output of :func:`_correct_kernel`
+IN_STATUS, IN_SLIPS, IN_ALARMS, IN_QUAR, IN_ROWS = range(5)
+
+
+@njit(cache=True)
+def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interval, t_epoch, dt_capture, lever,
+                    omega_e, c_light, cols, n0, prn, sat_pos, sat_vel, sat_clk, sat_drift, iono, tropo, el, pr, prr,
+                    sig_pr, sig_prr, phase_ok, lock, prev_prn, prev_phase, prev_lock, prev_valid, slot_ch,
+                    slot_sigma2, slot_seen, bias_sigma_m, bias_iono_m, quar_ch, alt_hgeo, alt_lat, alt_lon,
+                    alt_terrain, alt_meas, alt_sigma, alt_lever_e, alt_floor, pr_floor, prr_floor, scaling, mask,
+                    mean_rate, use_rates, gate2, min_sat, fde_on, chi2_tab, w_thr, max_excl, cusum_k, cusum_h,
+                    bias_zthr, g_pos, g_neg, pr_infl, flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, stats,
+                    info):
+    S = prn.shape[0]
+    n = P.shape[0]
+    icb, icd, icp, ialt = cols[4], cols[5], cols[6], cols[7]
+    for c in range(S):
+        flag_ch[c] = -9
+        z_ch[c] = np.nan
+        bz_ch[c] = np.nan
+        prr_flag_ch[c] = -9
+        slip_ch[c] = False
+    m = 0
+    mr = 0
+    y = np.empty(S)
+    H = np.empty((S, n))
+    R = np.empty(S)
+    ch = np.empty(S, dtype=np.int64)
+    yr = np.empty(S)
+    Hr = np.empty((S, n))
+    Rr = np.empty(S)
+    chr_ = np.empty(S, dtype=np.int64)
+    n_slips = 0
+    if has_gnss:
+        # context at the measurement time (linear extrapolation of position and clock)
+        pc = np.empty(3)
+        for i in range(3):
+            pc[i] = pos[i] + vel[i] * dt_ctx
+        clk = sc[0] + sc[1] * dt_ctx
+        # cycle slips: a carrier-derived rate whose lock count restarted is discarded
+        for c in range(S):
+            if prn[c] < 0 or not phase_ok[c]:
+                continue
+            slip = prev_valid and prev_phase[c] and prev_prn[c] == prn[c] and (lock[c] == 0 or lock[c] <= prev_lock[c])
+            slip_ch[c] = slip
+            if slip:
+                n_slips += 1
+        # range-bias slots: sigma from the elevation, seen now
+        for c in range(S):
+            s = slot_ch[c]
+            if s >= 0:
+                e = el[c]
+                sc_ = 1.0
+                if np.isfinite(e):
+                    sc_ = 1.0 / np.sin(max(e, 10.0 * np.pi / 180.0))
+                slot_sigma2[s] = bias_sigma_m * bias_sigma_m + (bias_iono_m * sc_) ** 2
+                slot_seen[s] = t_epoch
+        m = _pr_rows_kernel(pc, C, clk, lever, prn, sat_pos, sat_clk, iono, tropo, el, pr, sig_pr, pr_floor,
+                            scaling, mask, cols, c_light, pr_infl, ch, y, H, R)
+        # the rows with a range-bias slot (all of them when the slots are on), bias column set
+        if n > n0:
+            k = 0
+            for i in range(m):
+                s = slot_ch[ch[i]]
+                if s < 0:
+                    continue
+                if k != i:
+                    y[k] = y[i]
+                    R[k] = R[i]
+                    ch[k] = ch[i]
+                    for j in range(n):
+                        H[k, j] = H[i, j]
+                y[k] += rb[s]
+                H[k, n0 + s] = 1.0
+                k += 1
+            m = k
+        if use_rates and m > 0 and (not mean_rate or np.isfinite(interval)):
+            mr = _prr_rows_kernel(pc, vel, C, omega, clk, sc[2], interval, sc[1], mean_rate, lever, omega_e, prn,
+                                  sat_pos, sat_vel, sat_drift, el, prr, sig_prr, prr_floor, scaling, mask, cols,
+                                  c_light, chr_, yr, Hr, Rr)
+    # rows of the epoch
+    prn_r = np.empty(m, dtype=np.int64)
+    slot_r = np.empty(m, dtype=np.int64)
+    quar_r = np.empty(m, dtype=np.bool_)
+    row_of = np.full(S, -1, dtype=np.int64)
+    for i in range(m):
+        c = ch[i]
+        prn_r[i] = prn[c]
+        slot_r[i] = slot_ch[c] if n > n0 else -1
+        quar_r[i] = quar_ch[c]
+        row_of[c] = i
+    prr_row = np.empty(mr, dtype=np.int64)
+    prr_ok = np.empty(mr, dtype=np.bool_)
+    for a in range(mr):
+        c = chr_[a]
+        prr_row[a] = row_of[c]
+        prr_ok[a] = not (phase_ok[c] and (lock[c] == 0 or slip_ch[c]))
+    # altimeter rows
+    ma = alt_meas.shape[0]
+    ya = np.empty(ma)
+    Ha = np.zeros((ma, n0))
+    Ra = np.empty(ma)
+    ip, ia = cols[0], cols[2]
+    for a in range(ma):
+        cl = np.cos(alt_lat[a])
+        u0, u1, u2 = cl * np.cos(alt_lon[a]), cl * np.sin(alt_lon[a]), np.sin(alt_lat[a])
+        l0, l1, l2 = alt_lever_e[0], alt_lever_e[1], alt_lever_e[2]
+        Ha[a, ip], Ha[a, ip + 1], Ha[a, ip + 2] = u0, u1, u2
+        Ha[a, ia] = u1 * l2 - u2 * l1
+        Ha[a, ia + 1] = u2 * l0 - u0 * l2
+        Ha[a, ia + 2] = u0 * l1 - u1 * l0
+        Ha[a, ialt] = 1.0
+        ya[a] = alt_hgeo[a] - alt_terrain[a] + sc[3] - alt_meas[a]
+        Ra[a] = alt_sigma[a] * alt_sigma[a] + alt_floor * alt_floor
+    flag = np.empty(m, dtype=np.int8)
+    z = np.empty(m)
+    bz = np.empty(m)
+    prr_flag = np.empty(mr, dtype=np.int8)
+    status = _epoch_kernel(P, dx, y[:m], H[:m], R[:m], prn_r, slot_r, n0, rb, slot_sigma2, quar_r, yr[:mr], Hr[:mr],
+                           Rr[:mr], prr_row, prr_ok, ya, Ha, Ra, gate2, min_sat, fde_on, chi2_tab, w_thr, max_excl,
+                           cusum_k, cusum_h, bias_zthr, g_pos, g_neg, flag, z, bz, prr_flag, alt_flag, stats)
+    n_alarm = 0
+    n_quar = 0
+    for i in range(m):
+        c = ch[i]
+        flag_ch[c] = flag[i]
+        z_ch[c] = z[i]
+        bz_ch[c] = bz[i]
+        if flag[i] == ALARMED:
+            n_alarm += 1
+        if quar_r[i]:
+            n_quar += 1
+    for a in range(mr):
+        prr_flag_ch[chr_[a]] = prr_flag[a]
+    if has_gnss:
+        # delayed clock state: clock_bias_prev := clock_bias at this epoch (estimate, error, row of P)
+        sc[2] = sc[0] + sc[1] * dt_capture
+        dx[icp] = dx[icb]
+        for j in range(n):
+            P[icp, j] = P[icb, j]
+        for j in range(n):
+            P[j, icp] = P[j, icb]
+        for c in range(S):
+            prev_prn[c] = prn[c]
+            prev_phase[c] = phase_ok[c] and prn[c] >= 0
+            prev_lock[c] = lock[c]
+    info[IN_STATUS] = status
+    info[IN_SLIPS] = n_slips
+    info[IN_ALARMS] = n_alarm
+    info[IN_QUAR] = n_quar
+    info[IN_ROWS] = m
+    return status

@@ -1,0 +1,758 @@
+"""The main filter's evolving state and its per-node operations (:class:`MainFilter`):
+prediction, the corrections of one node through the fused kernel of
+:mod:`.correction_kernel`, the FDE bookkeeping, the closed-loop feedback."""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from micronav.core import earth
+from micronav.core.rotations import rotvec_to_dcm, skew
+from micronav.core.types import GnssObservations, ImuSamples
+from micronav.core.units import C_LIGHT
+from micronav.estimation import _geo_kernels as GEO
+from micronav.estimation import kalman_update as KU
+from micronav.estimation import propagation as PG
+from micronav.estimation import strapdown
+from micronav.estimation.integrity import EventLog, SatelliteMonitor, chi2_threshold
+from micronav.estimation.main_filter import correction_kernel as CK
+from micronav.estimation.main_filter.config import MainFilterConfig, _inv_tau, initial_covariance
+from micronav.estimation.main_filter.loop_kernel import matvec3
+from micronav.estimation.main_filter.slots import RangeBiasSlots
+from micronav.estimation.main_filter.state import (
+    _ECEF,
+    _EMPTY_ROWS,
+    _GRADIENT_REFRESH_M,
+    _MAX_TIME_OFFSET_S,
+    _NO_CUSUM,
+    _NO_DECAY,
+    _NO_QUAR,
+    _NO_SLOT,
+    _ZERO3,
+    LAYOUT,
+    NavContext,
+    UpdateStats,
+    _stats,
+)
+from micronav.estimation.measurements import pseudorange as pr_meas
+from micronav.estimation.measurements import pseudorange_rate as prr_meas
+from micronav.estimation.measurements.altimeter import AltimeterContext, AltimeterModel
+from micronav.estimation.measurements.pseudorange import PseudorangeModel
+from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
+from micronav.estimation.terrain_grid import TerrainGrid
+
+
+class MainFilter(RangeBiasSlots):
+    """The evolving state of the main filter: nav state of B in ECEF, bias, clock and
+    altimeter-bias estimates, the per-channel pseudorange-bias estimates ``range_bias``
+    (slots keyed by PRN), the error covariance ``P`` (:data:`LAYOUT` then the range-bias
+    slots, ``n = LAYOUT.n + slots``) and the error estimate ``dx`` of the current epoch (zero
+    outside a correction).
+
+    Use: ``predict(imu_chunk)`` over increments starting at ``t``; at a measurement time
+    ``update_gnss(k, obs)`` and/or ``update_altimeter(height, sigma)``, then ``feedback()``
+    (``predict`` feeds back any pending estimate itself, so the loop is always closed).
+    What the filter did beyond routine goes to ``events`` (an
+    :class:`~micronav.estimation.integrity.EventLog`).
+
+    ``clock``: initial (bias m, drift m/s); None: set from the first epoch's pseudoranges
+    and rates (median residual at the initial position), with the config's prior sigmas.
+    ``terrain``: callable ``(lat, lon) -> m`` or an object with ``.height`` (altimeter only).
+    ``range_bias_slots``: number of range-bias slots (default the config's; at least the
+    receiver's channel count is needed so that every tracked satellite has one).
+    """
+
+    layout = LAYOUT
+
+    clock_bias = property(lambda self: float(self._sc[0]), lambda self, v: self._sc.__setitem__(0, v),
+                          doc="receiver clock bias estimate, m")
+    clock_drift = property(lambda self: float(self._sc[1]), lambda self, v: self._sc.__setitem__(1, v),
+                           doc="receiver clock drift estimate, m/s")
+    clock_bias_prev = property(lambda self: float(self._sc[2]), lambda self, v: self._sc.__setitem__(2, v),
+                               doc="clock bias estimate at the previous GNSS epoch, m")
+    alt_bias = property(lambda self: float(self._sc[3]), lambda self, v: self._sc.__setitem__(3, v),
+                        doc="altimeter bias estimate, m")
+
+    @property
+    def epoch_interval_s(self) -> float | None:
+        """Nominal receiver epoch interval, s (set by :func:`run_main_filter`; None: unknown).
+        A longer interval since the last epoch voids the mean-rate clock term of the rates;
+        with ``pr_noise_corr_s`` it sets the pseudorange noise inflation
+        ``(1 + rho) / (1 - rho)``, ``rho = exp(-D / tau)`` (0.1 s assumed when unknown)."""
+        return self._epoch_interval_s
+
+    @epoch_interval_s.setter
+    def epoch_interval_s(self, value):
+        self._epoch_interval_s = None if value is None else float(value)
+        tau = self.config.pr_noise_corr_s
+        D = 0.1 if value is None else float(value)
+        rho = math.exp(-D / tau) if tau > 0.0 else 0.0
+        self._pr_infl = (1.0 + rho) / (1.0 - rho)
+        self.pseudorange = replace(self.pseudorange, noise_inflation=self._pr_infl)
+
+    def __init__(self, config: MainFilterConfig, t0: float, nav0: strapdown.NavState, P0,
+                 accel_bias_b=None, gyro_bias_b=None, clock=None, alt_bias_m: float = 0.0,
+                 terrain=None, range_bias_slots: int | None = None):
+        L = LAYOUT
+        self.config = config
+        self.t = float(t0)
+        self.pos_e = np.array(nav0.pos_f, dtype=float)
+        self.vel_e = np.array(nav0.vel_f, dtype=float)
+        self.C_e_b = np.array(nav0.C_f_b, dtype=float)
+        self.ba = np.zeros(3) if accel_bias_b is None else np.array(accel_bias_b, dtype=float)
+        self.bg = np.zeros(3) if gyro_bias_b is None else np.array(gyro_bias_b, dtype=float)
+        self.clock_initialized = clock is not None
+        b0, d0 = (0.0, 0.0) if clock is None else (float(clock[0]), float(clock[1]))
+        #: (clock bias m, clock drift m/s, clock bias at the previous GNSS epoch m, altimeter bias m)
+        self._sc = np.array([b0, d0, b0, float(alt_bias_m)])
+        self._t_prev_epoch = None  # time of the last GNSS epoch (the delayed clock state's time)
+        self._pr_infl = 1.0
+        self._epoch_interval_s = None
+        # ---- range-bias slots
+        nb = config.range_bias_slots if range_bias_slots is None else int(range_bias_slots)
+        if not config.range_bias_enabled:
+            nb = 0
+        self.nb = nb
+        self.n = L.n + nb
+        self._bias_prior = float(config.range_bias_sigma(np.pi / 2)) if nb else 0.0
+        self.range_bias = np.zeros(nb)
+        self.slot_prn = np.full(nb, -1, dtype=int)
+        self._slot_seen = np.full(nb, -math.inf)
+        self._slot_sigma2 = np.full(nb, self._bias_prior**2)
+        self._prn_slot: dict[int, int] = {}
+        self._bias_inv_tau = _inv_tau(config.range_bias_tau_s)
+        P0 = np.asarray(P0, dtype=float)
+        P = np.diag(np.r_[np.zeros(L.n), self._slot_sigma2])
+        if P0.shape == (self.n, self.n) and nb:
+            P = P0.copy()
+        else:
+            P[: L.n, : L.n] = initial_covariance(config, P0)
+        self.P = P
+        self.dx = np.zeros(self.n)
+        self.omega_ib_b = self.C_e_b.T @ earth.OMEGA_IE_E  # at rest relative to the Earth until the first step
+        self._prev = (np.zeros(3), np.zeros(3))
+        self._inv_tau = (_inv_tau(config.accel_gm_tau), _inv_tau(config.gyro_gm_tau), _inv_tau(config.alt_bias_tau))
+        self._q = config.process_noise_density()
+        Ux = skew(earth.OMEGA_IE_E)
+        F0 = np.zeros((L.n, L.n))
+        F0[L.pos, L.vel] = np.eye(3)
+        F0[L.vel, L.vel] = -2.0 * Ux
+        F0[L.att, L.att] = -Ux
+        F0[L.ba, L.ba] = -self._inv_tau[0] * np.eye(3)
+        F0[L.bg, L.bg] = -self._inv_tau[1] * np.eye(3)
+        F0[L.clock_bias, L.clock_drift] = 1.0
+        F0[L.alt_bias, L.alt_bias] = -self._inv_tau[2]
+        self._F0 = F0
+        self._idx = np.array([L.pos.start, L.vel.start, L.att.start, L.ba.start, L.bg.start])
+        self._grad_at = np.full(3, np.inf)
+        self._grad = np.zeros((3, 3))
+        self._g = np.zeros(3)
+        lever = np.asarray(config.lever_gnss_b)
+        mask = config.elevation_mask_rad
+        self.pseudorange = PseudorangeModel(L, lever, config.pr_floor_m, config.floor_elevation_scaling, mask)
+        self.pseudorange_rate = PseudorangeRateModel(L, lever, config.prr_floor_mps, config.floor_elevation_scaling, mask,
+                                                     config.prr_clock_mean_rate)
+        self.altimeter = (None if terrain is None
+                          else AltimeterModel(L, terrain, np.asarray(config.lever_alt_b), config.alt_floor_m))
+        #: the terrain as a DEM grid (what the fused loop can evaluate), else None
+        self.terrain_grid = terrain if isinstance(terrain, TerrainGrid) else None
+        self.epoch_interval_s = None
+        # ---- integrity
+        self.events = EventLog()
+        self.monitor = SatelliteMonitor(config.fde) if config.fde is not None and config.fde.enabled else None
+        self._rejected_run = 0
+        self._ch_prev = None  # the previous epoch's (prn, carrier present, lock count, t) per channel
+        self._last_slots = None  # (PRNs, slots) of the last epoch, reused while the satellites stay
+        self._next_retire = -math.inf
+        self._epoch_bias = None  # (channels, slots) of the last epoch's pseudoranges
+        self._epoch_z = None  # (z, bias z) per channel of the last epoch
+        self._lever_gnss = np.asarray(config.lever_gnss_b, dtype=float)
+        self._cols = np.array([L.pos.start, L.vel.start, L.att.start, L.bg.start, L.clock_bias.start,
+                               L.clock_drift.start, L.clock_bias_prev.start, L.alt_bias.start, L.ba.start],
+                              dtype=np.int64)
+        self._lever_alt = np.asarray(config.lever_alt_b, dtype=float)
+        self._slot_ch_cache = None  # (prn row, slot per channel) of the last epoch
+        self._empty_pr = (np.zeros(0), np.zeros((0, self.n)), np.zeros(0), np.zeros(0, dtype=np.int64),
+                          np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool))
+        self._empty_prr = (np.zeros(0), np.zeros((0, self.n)), np.zeros(0), np.zeros(0, dtype=np.int64),
+                           np.zeros(0, dtype=bool))
+        z0, z3 = np.zeros(0), np.zeros((0, 3))
+        self._no_obs = (np.zeros(0, dtype=np.int64), z3, z3, z0, z0, z0, z0, z0, z0, z0, z0, z0, np.zeros(0, dtype=bool),
+                        np.zeros(0, dtype=np.int64))
+        self._chi2 = np.zeros(1) if self.monitor is None else np.array(
+            [0.0] + [chi2_threshold(config.fde.epoch_pfa, m) for m in range(1, 65)])
+        self._mode_prev = None
+        self._sky = None  # "none", "few", "ok": for the outage / partial-sky events
+        self._sky_since = self.t
+        self._structured = PG.structure_ok(F0, self._idx)
+        if config.use_numba:
+            self._update_rows = KU.sequential_update
+            self._propagate = functools.partial(PG.propagate_covariance, structured=self._structured)
+            self._epoch_update = KU.epoch_update
+        else:
+            self._update_rows = self._update_rows_reference
+            self._propagate = PG.propagate_covariance_reference
+            self._epoch_update = KU.epoch_update_reference
+
+    # ------------------------------------------------------------------ prediction
+    def _gravity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Gravity (3,) and its gradient (3, 3) near the current position (cached)."""
+        if np.linalg.norm(self.pos_e - self._grad_at) > _GRADIENT_REFRESH_M:
+            self._grad = earth.gravity_gradient_e(self.pos_e)
+            self._g = earth.gravity_e(self.pos_e)
+            self._grad_at = self.pos_e.copy()
+        return self._g, self._grad
+
+    def predict(self, imu: ImuSamples, filled=None) -> strapdown.NavSolution | None:
+        """Mechanise over the increments of ``imu`` (which must start at ``self.t``) and
+        propagate the covariance to their end. ``filled`` (N,) bool marks increments that were
+        held in place of missing or non-finite samples (:func:`~.integrity.sanitize_imu`):
+        their duration widens the velocity and attitude covariance (the config's
+        ``imu_gap_*``). Returns the strapdown solution over the chunk (at the increment
+        boundaries) or None for an empty chunk."""
+        self.feedback()
+        n_inc = len(imu)
+        if n_inc == 0:
+            return None
+        t = np.asarray(imu.t, dtype=float)
+        if abs(t[0] - self.t) > 1e-9:
+            raise ValueError(f"predict: the IMU chunk starts at t={t[0]}, the filter is at t={self.t}")
+        inv_ta, inv_tg, inv_talt = self._inv_tau
+        cfg = self.config
+        g_e, grad = self._gravity()
+        DT = t[-1] - t[0]
+        decay = qd_b = _NO_DECAY
+        if self.nb:
+            d = math.exp(-DT * self._bias_inv_tau)
+            active = self.slot_prn >= 0
+            decay = np.where(active, d, 1.0)
+            qd_b = np.where(active, self._slot_sigma2 * (1.0 - d * d), 0.0)
+            self.range_bias *= decay
+        if cfg.use_numba and self._structured:  # the kernels called directly (the arrays are known good)
+            dth_c = np.empty((n_inc, 3))
+            dv_c = np.empty((n_inc, 3))
+            PG._compensate_kernel(t, imu.dtheta_b, imu.dvel_b, self.t, self.ba, self.bg, inv_ta, inv_tg, dth_c, dv_c)
+            nav = strapdown.integrate(_ECEF, strapdown.NavState(self.pos_e, self.vel_e, self.C_e_b),
+                                      ImuSamples(t, dth_c, dv_c), self._prev)
+            n_st = -(-n_inc // cfg.imu_per_step)
+            fsf, C_mid, dts, qq = np.empty((n_st, 3)), np.empty((n_st, 3, 3)), np.empty(n_st), np.empty(2)
+            PG._step_inputs_kernel(t, nav.fsf_f, nav.C_f_b, dth_c, cfg.imu_per_step, g_e, cfg.gyro_sf_misalign,
+                                  cfg.accel_sf_misalign, cfg.sf_misalign_tau, fsf, C_mid, dts, qq)
+            q_att, q_vel = qq[0], qq[1]
+        else:
+            comp_fn = PG.compensate_increments if cfg.use_numba else PG.compensate_increments_reference
+            dth_c, dv_c = comp_fn(t, imu.dtheta_b, imu.dvel_b, self.t, self.ba, self.bg, inv_ta, inv_tg)
+            nav = strapdown.integrate(_ECEF, strapdown.NavState(self.pos_e, self.vel_e, self.C_e_b),
+                                      ImuSamples(t, dth_c, dv_c), self._prev)
+            steps_fn = PG.step_inputs if cfg.use_numba else PG.step_inputs_reference
+            fsf, C_mid, dts, q_att, q_vel = steps_fn(t, nav.fsf_f, nav.C_f_b, dth_c, cfg.imu_per_step, g_e,
+                                                     cfg.gyro_sf_misalign, cfg.accel_sf_misalign, cfg.sf_misalign_tau)
+        if filled is not None and np.any(filled):  # held IMU samples: unknown change of the inputs
+            gap = float(np.sum(np.diff(t)[np.asarray(filled, dtype=bool)]))
+            ga, gg = cfg.imu_gap_accel_mps2 * gap, cfg.imu_gap_rate_radps * gap
+            q_vel += ga * ga
+            q_att += gg * gg
+        if cfg.use_numba and self._structured:
+            P = np.empty_like(self.P)
+            PG._propagate_struct_kernel(self.P, self._F0, grad, fsf, C_mid, dts, DT, self._q, q_vel, q_att,
+                                              decay, qd_b, P)
+            self.P = P
+        else:
+            self.P = self._propagate(self.P, self._F0, self._idx, grad, fsf, C_mid, dts, DT, self._q, q_vel, q_att,
+                                     None if not self.nb else decay, None if not self.nb else qd_b)
+
+        self.pos_e = nav.pos_f[-1].copy()
+        self.vel_e = nav.vel_f[-1].copy()
+        self.C_e_b = nav.C_f_b[-1].copy()
+        self.ba = self.ba * math.exp(-DT * inv_ta)
+        self.bg = self.bg * math.exp(-DT * inv_tg)
+        self._sc[3] *= math.exp(-DT * inv_talt)
+        self._sc[0] += self._sc[1] * DT
+        self._prev = (dth_c[-1].copy(), dv_c[-1].copy())
+        k_last = (n_inc - 1) // cfg.imu_per_step * cfg.imu_per_step
+        self.omega_ib_b = dth_c[k_last:].sum(axis=0) / dts[-1]
+        self.t = float(t[-1])
+        return nav
+
+    # ------------------------------------------------------------------ corrections
+    def context(self, t_meas: float | None = None) -> NavContext:
+        """The nav context at ``t_meas`` (default: now), linearly extrapolated over the small
+        offset between the measurement and the filter time (position and clock)."""
+        dt = 0.0 if t_meas is None else float(t_meas) - self.t
+        if abs(dt) > _MAX_TIME_OFFSET_S:
+            raise ValueError(f"measurement at t={t_meas} is {dt:+.3f} s from the filter time {self.t}; predict first")
+        t = self.t + dt
+        interval = None if self._t_prev_epoch is None or t <= self._t_prev_epoch else t - self._t_prev_epoch
+        if interval is not None and self.epoch_interval_s is not None and interval > 1.5 * self.epoch_interval_s:
+            interval = None  # receiver epochs missing: the rates' mean clock rate is not over this interval
+        return NavContext(self.pos_e + self.vel_e * dt, self.vel_e, self.C_e_b, self.omega_ib_b,
+                          self.clock_bias + self.clock_drift * dt, self.clock_drift, self.alt_bias,
+                          self.clock_bias_prev, interval)
+
+    @staticmethod
+    def _update_rows_reference(dx, P, H, y, R, gate_sigma):
+        dx2, P2, out = KU.sequential_update_reference(dx, P, H, y, R, gate_sigma)
+        dx[:] = dx2
+        P[:] = P2
+        return out
+
+    def _sequential(self, y, H, R) -> tuple[int, int, float]:
+        """Gated sequential scalar updates of rows (y, H, R); returns (used, rejected, nis).
+        ``H`` may have the core's columns only (:data:`LAYOUT`) or all ``n``."""
+        H = np.asarray(H, dtype=float)
+        if H.shape[1] != self.n:
+            H = np.hstack([H, np.zeros((H.shape[0], self.n - H.shape[1]))])
+        flag, _, _, nis = self._update_rows(self.dx, self.P, H, np.asarray(y, dtype=float),
+                                            np.asarray(R, dtype=float), self.config.gate_sigma)
+        return int(np.sum(flag == KU.USED)), int(np.sum(flag != KU.USED)), nis
+
+    def _initialize_clock(self, ctx: NavContext, obs: GnssObservations, k: int) -> None:
+        """Clock bias and drift from the median residuals of the epoch at the current state."""
+        L = LAYOUT
+        ch = np.flatnonzero(self.pseudorange.usable(obs, k))
+        if ch.size == 0:
+            return
+        ctx.clock_bias_m = ctx.clock_drift_mps = 0.0
+        self.clock_bias = float(np.median(obs.pseudorange_m[k, ch] - self.pseudorange.predict(ctx, obs, k, ch)))
+        chr_ = np.flatnonzero(self.pseudorange_rate.usable(obs, k))
+        if chr_.size:  # the drift as an instantaneous rate: good to the clock's short-term noise
+            instantaneous = replace(self.pseudorange_rate, clock_mean_rate=False)
+            self.clock_drift = float(np.median(obs.pseudorange_rate_mps[k, chr_] - instantaneous.predict(ctx, obs, k, chr_)))
+        ctx.clock_bias_m, ctx.clock_drift_mps = self.clock_bias, self.clock_drift
+        for blk, sigma in ((L.clock_bias, self.config.clock_bias_sigma0), (L.clock_drift, self.config.clock_drift_sigma0)):
+            self.P[blk, :] = 0.0
+            self.P[:, blk] = 0.0
+            self.P[blk, blk] = sigma**2
+        self._t_prev_epoch = None  # no valid previous clock for this epoch's mean-rate term
+        self.clock_initialized = True
+
+
+    # -------------------------------------------------------------- GNSS epoch
+    def _sky_event(self, t: float, n_used: int) -> None:
+        state = "none" if n_used == 0 else ("few" if n_used < 4 else "ok")
+        prev = self._sky
+        if state == prev:
+            return
+        dur = t - self._sky_since
+        if prev is not None:
+            if prev == "none":
+                self.events.add(t, "gnss_recovered", f"{n_used} pseudoranges after {dur:.1f} s without")
+            elif prev == "few" and state == "ok":
+                self.events.add(t, "enough_satellites", f"{n_used} pseudoranges after {dur:.1f} s with fewer than 4")
+        if state == "none" and prev is not None:
+            self.events.add(t, "gnss_outage", "no usable pseudorange: coasting on the IMU (and the altimeter)")
+        elif state == "few" and prev != "few":
+            self.events.add(t, "few_satellites", f"{n_used} usable pseudoranges")
+        self._sky = state
+        self._sky_since = t
+
+    def _slip_filter(self, obs: GnssObservations, k: int, t: float) -> np.ndarray:
+        """Keep mask (S,) of the rates of epoch ``k``: a carrier-derived rate (carrier phase
+        present) whose lock count restarted (0, or not above the previous epoch's on the same
+        satellite) spans a cycle slip or a re-acquisition and is discarded (``cycle_slip``
+        when the carrier was tracked at the previous epoch)."""
+        prn = obs.prn[k]
+        phase = np.isfinite(obs.carrier_phase_cyc[k]) & (prn >= 0)
+        lock = obs.lock_count[k]
+        prev = self._ch_prev
+        if prev is not None and len(prev[0]) == len(prn) and self._t_prev_epoch is not None \
+                and abs(prev[3] - self._t_prev_epoch) < 1e-9:
+            same = phase & prev[1] & (prev[0] == prn)
+            slip = same & ((lock == 0) | (lock <= prev[2]))
+        else:
+            slip = np.zeros(len(prn), dtype=bool)
+        keep = ~(phase & ((lock == 0) | slip))
+        self._ch_prev = (prn.copy(), phase, lock.copy(), t)
+        for c in np.flatnonzero(slip):
+            self.events.add(t, "cycle_slip", f"PRN {int(prn[c])}: lock count {int(prev[2][c])} -> {int(lock[c])}; "
+                                             f"rate across the slip discarded")
+        return keep
+
+    def _pr_rows(self, ctx, obs, k):
+        """(y, H, R, channel) of the usable pseudoranges, H with all ``n`` columns."""
+        c = self.config
+        if c.use_numba:
+            return pr_meas.pseudorange_rows(ctx, obs, k, self._lever_gnss, c.pr_floor_m, c.floor_elevation_scaling,
+                                             c.elevation_mask_rad, self._cols, self.n, self._pr_infl)
+        b = self.pseudorange.linearize_epoch(ctx, obs, k)
+        if b is None:
+            return np.empty(0), np.empty((0, self.n)), np.empty(0), np.empty(0, dtype=int)
+        H = np.zeros((len(b), self.n))
+        H[:, : LAYOUT.n] = b.H
+        return b.y, H, b.R, b.channel
+
+    def _prr_rows(self, ctx, obs, k):
+        """(y, H, R, channel) of the usable pseudorange rates."""
+        c = self.config
+        if c.use_numba:
+            return prr_meas.pseudorange_rate_rows(ctx, obs, k, self._lever_gnss, c.prr_floor_mps,
+                                                  c.floor_elevation_scaling, c.elevation_mask_rad,
+                                                  c.prr_clock_mean_rate, self._cols, self.n)
+        b = self.pseudorange_rate.linearize_epoch(ctx, obs, k)
+        if b is None:
+            return np.empty(0), np.empty((0, self.n)), np.empty(0), np.empty(0, dtype=int)
+        H = np.zeros((len(b), self.n))
+        H[:, : LAYOUT.n] = b.H
+        return b.y, H, b.R, b.channel
+
+    def update_gnss(self, k: int, obs: GnssObservations) -> UpdateStats:
+        """Sequential gated updates with the pseudoranges, then the pseudorange rates, of
+        epoch ``k`` of ``obs`` (no feedback yet), after the satellite FDE
+        (:mod:`~micronav.estimation.integrity`)."""
+        return self.correct(obs, (k,))
+
+    def update_altimeter(self, height_m: float, sigma_m: float, t_meas: float | None = None) -> UpdateStats:
+        """Gated scalar update with one altimeter sample (height above terrain, its sigma)."""
+        return self.correct(alt=((height_m, sigma_m, t_meas),))
+
+    def _alt_rows(self, alt) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows ``(y, H (ma, LAYOUT.n), R)`` of altimeter samples ``(height_m, sigma_m, t_meas)``."""
+        if not alt:
+            return _EMPTY_ROWS
+        if self.altimeter is None:
+            raise ValueError("altimeter update needs a terrain: MainFilter(..., terrain=callable(lat, lon))")
+        rows = [self.altimeter.linearize(AltimeterContext(self.context(tm), h, s)) for h, s, tm in alt]
+        rows = [r for r in rows if r is not None]
+        if not rows:
+            return _EMPTY_ROWS
+        if len(rows) == 1:
+            return np.array([rows[0].y]), rows[0].H[None, :], np.array([rows[0].R])
+        return (np.array([r.y for r in rows]), np.array([r.H for r in rows]), np.array([r.R for r in rows]))
+
+    def correct(self, obs: GnssObservations | None = None, epochs=(), alt=()) -> UpdateStats:
+        """Every correction at the current node (no feedback yet): for each receiver epoch
+        ``k`` in ``epochs`` of ``obs`` its pseudoranges then its rates, after the satellite FDE
+        (:mod:`~micronav.estimation.integrity`); then the altimeter samples ``alt``, each
+        ``(height_m, sigma_m, t_meas)`` -- spec 5's m + 1 sequential scalar updates."""
+        epochs = tuple(epochs)
+        alt = tuple(alt)
+        if alt and self.altimeter is None:
+            raise ValueError("altimeter update needs a terrain: MainFilter(..., terrain=callable(lat, lon))")
+        if self.config.use_numba:
+            if not epochs:
+                return self._node_fast(None, -1, alt)
+            if len(epochs) == 1:
+                return self._node_fast(obs, int(epochs[0]), alt)
+            stats = UpdateStats()
+            for i, k in enumerate(epochs):
+                stats = stats.plus(self._node_fast(obs, int(k), alt if i == len(epochs) - 1 else ()))
+            return stats
+        alt_rows = self._alt_rows(alt)
+        if not epochs:
+            return self._epoch(None, -1, alt_rows)
+        stats = UpdateStats()
+        for i, k in enumerate(epochs):
+            stats = stats.plus(self._epoch(obs, int(k), alt_rows if i == len(epochs) - 1 else _EMPTY_ROWS))
+        return stats
+
+    def _node_fast(self, obs, k: int, alt) -> UpdateStats:
+        """:meth:`correct` for one receiver epoch (or none: ``obs`` None) and the altimeter
+        samples joining it, through the fused kernel
+        :func:`micronav.estimation.CK._correct_kernel` (the twin of :meth:`_epoch`)."""
+        cfg = self.config
+        mon = self.monitor
+        has = obs is not None
+        if has:
+            t = float(obs.t[k])
+            dt_ctx = t - self.t
+            if abs(dt_ctx) > _MAX_TIME_OFFSET_S:
+                raise ValueError(f"measurement at t={t} is {dt_ctx:+.3f} s from the filter time {self.t}; predict first")
+            mode = int(obs.mode[k])
+            if self._mode_prev is not None and mode != self._mode_prev:
+                self.events.add(t, "receiver_mode", f"{self._mode_prev} -> {mode}")
+            self._mode_prev = mode
+            if not self.clock_initialized:
+                self._initialize_clock(self.context(t), obs, k)
+            tp = self._t_prev_epoch
+            interval = math.nan if tp is None or t <= tp else t - tp
+            if self.epoch_interval_s is not None and interval > 1.5 * self.epoch_interval_s:
+                interval = math.nan
+            if self.nb and t >= self._next_retire:
+                self._retire_slots(t)
+                self._next_retire = t + 1.0
+            prn = obs.prn[k].astype(np.int64, copy=False)
+            S = len(prn)
+            slot_ch = self._slot_channels(prn, obs.elevation[k], t) if self.nb else np.full(S, -1, dtype=np.int64)
+            if mon is not None and mon.any_excluded:
+                quar_ch = (prn >= 0) & mon.excluded(np.maximum(prn, 0))
+            else:
+                quar_ch = np.zeros(S, dtype=bool)
+            if self._ch_prev is None or len(self._ch_prev[0]) != S:
+                self._ch_prev = (np.full(S, -1, dtype=np.int64), np.zeros(S, dtype=bool), np.zeros(S, dtype=np.int64),
+                                 math.nan)
+            pp, pph, pl, pt = self._ch_prev
+            prev_valid = tp is not None and pt == tp
+            row = (prn, obs.sat_pos_e[k], obs.sat_vel_e[k], obs.sat_clk_s[k], obs.sat_clk_drift[k], obs.iono_m[k],
+                   obs.tropo_m[k], obs.elevation[k], obs.pseudorange_m[k], obs.pseudorange_rate_mps[k],
+                   obs.sigma_pr_m[k], obs.sigma_prr_mps[k], np.isfinite(obs.carrier_phase_cyc[k]),
+                   obs.lock_count[k].astype(np.int64, copy=False))
+        else:
+            t, dt_ctx, interval, S = self.t, 0.0, math.nan, 0
+            row, slot_ch, quar_ch = self._no_obs, _NO_SLOT, _NO_QUAR
+            prn = row[0]
+            pp, pph, pl, pt, prev_valid = _NO_SLOT, _NO_QUAR, _NO_SLOT, math.nan, False
+        ma = len(alt)
+        if ma:
+            a_h = np.empty(ma)
+            a_lat = np.empty(ma)
+            a_lon = np.empty(ma)
+            a_ter = np.empty(ma)
+            a_meas = np.empty(ma)
+            a_sig = np.empty(ma)
+            lever_e = np.empty(3)
+            matvec3(self.C_e_b, self._lever_alt, lever_e)
+            keep = np.ones(ma, dtype=bool)
+            for a, (h, sg, tm) in enumerate(alt):
+                d = 0.0 if tm is None else float(tm) - self.t
+                if abs(d) > _MAX_TIME_OFFSET_S:
+                    raise ValueError(f"measurement at t={tm} is {d:+.3f} s from the filter time {self.t}; predict first")
+                la, lo, hh = GEO.ecef_to_geodetic(self.pos_e + self.vel_e * d + lever_e)
+                a_lat[a], a_lon[a], a_h[a] = la, lo, hh
+                a_ter[a] = float(self.altimeter.terrain(la, lo))
+                a_meas[a], a_sig[a] = h, sg
+                keep[a] = math.isfinite(h) and math.isfinite(sg)
+            if not keep.all():
+                a_h, a_lat, a_lon, a_ter, a_meas, a_sig = (v[keep] for v in (a_h, a_lat, a_lon, a_ter, a_meas, a_sig))
+                ma = len(a_h)
+        else:
+            lever_e = _ZERO3
+            a_h = a_lat = a_lon = a_ter = a_meas = a_sig = _EMPTY_ROWS[0]
+        flag_ch = np.empty(S, dtype=np.int8)
+        z_ch = np.empty(S)
+        bz_ch = np.empty(S)
+        prr_flag_ch = np.empty(S, dtype=np.int8)
+        slip_ch = np.empty(S, dtype=bool)
+        alt_flag = np.empty(ma, dtype=np.int8)
+        st = np.empty(KU.N_STATS)
+        info = np.zeros(5, dtype=np.int64)
+        g_pos, g_neg = (mon.g_pos, mon.g_neg) if mon is not None else (_NO_CUSUM, _NO_CUSUM)
+        fde = cfg.fde if mon is not None else None
+        on = fde is not None
+        gate2 = cfg.gate_sigma**2 if math.isfinite(cfg.gate_sigma) else math.inf
+        if on and prn.size and np.max(prn) >= len(g_pos):
+            mon._ensure(prn)
+            g_pos, g_neg = mon.g_pos, mon.g_neg
+        status = CK._correct_kernel(
+            self.pos_e, self.vel_e, self.C_e_b, self.omega_ib_b, self._sc, self.range_bias, self.P, self.dx, has,
+            dt_ctx, interval, t, t - self.t, self._lever_gnss, earth.OMEGA_IE_E, C_LIGHT, self._cols, LAYOUT.n, *row,
+            pp, pph, pl, prev_valid, slot_ch, self._slot_sigma2, self._slot_seen, cfg.range_bias_sigma_m,
+            cfg.range_bias_iono_m, quar_ch, a_h, a_lat, a_lon, a_ter, a_meas, a_sig, lever_e, cfg.alt_floor_m,
+            cfg.pr_floor_m, cfg.prr_floor_mps, cfg.floor_elevation_scaling, cfg.elevation_mask_rad,
+            cfg.prr_clock_mean_rate, cfg.use_pseudorange_rate, gate2, cfg.min_satellites, on, self._chi2,
+            fde.w_threshold if on else 0.0, fde.max_exclusions if on else 0, fde.cusum_k if on else 0.0,
+            fde.cusum_h if on else math.inf, fde.bias_z if on else math.inf, g_pos, g_neg, self._pr_infl, flag_ch, z_ch,
+            bz_ch, prr_flag_ch, slip_ch, alt_flag, st, info)
+        if not has:
+            return _stats(st)
+        return self._node_post(obs, k, t, status, interval, tp, prn, slot_ch, quar_ch, flag_ch, z_ch, bz_ch, slip_ch,
+                               st, info, pp, pph, pl)
+
+    def _node_post(self, obs, k, t, status, interval, tp, prn, slot_ch, quar_ch, flag_ch, z_ch, bz_ch, slip_ch, st,
+                   info, pp, pph, pl) -> UpdateStats:
+        """What :meth:`_node_fast` does after the fused kernel for a receiver epoch (also the
+        compiled loop's hand-back, :mod:`~micronav.estimation._loop_kernel`): the epoch's
+        records, the events, the FDE bookkeeping, the sky state."""
+        cfg = self.config
+        mon = self.monitor
+        out = _stats(st)
+        self._ch_prev = (pp, pph, pl, t)
+        self._t_prev_epoch = t
+        self._epoch_z = (z_ch, bz_ch)
+        if self.nb:
+            has_row = flag_ch != -9
+            self._epoch_bias = (np.flatnonzero(has_row), slot_ch[has_row])
+        # ---- events and integrity bookkeeping (rare)
+        if info[CK.IN_SLIPS]:
+            for c in np.flatnonzero(slip_ch):
+                self.events.add(t, "cycle_slip", f"PRN {int(prn[c])}: lock count restarted "
+                                                 f"({int(obs.lock_count[k, c])}); rate across the slip discarded")
+        if mon is not None and (info[CK.IN_ALARMS] or info[CK.IN_QUAR] or status == KU.EPOCH_REJECTED or self._rejected_run):
+            self._fde_bookkeeping(t, status, prn, flag_ch, z_ch, bz_ch, slot_ch, quar_ch, st)
+        n_pr = int(st[KU.ST_PR_USED] + st[KU.ST_PR_REJ]) if status == KU.EPOCH_OK else 0
+        self._sky_event(t, n_pr)
+        if cfg.use_pseudorange_rate and cfg.prr_clock_mean_rate and status == KU.EPOCH_OK and math.isnan(interval) \
+                and tp is not None:
+            out = out._replace(prr_discarded=int(np.sum(self.pseudorange_rate.usable(obs, k))))
+        return out
+
+    def _fde_bookkeeping(self, t, status, prn, flag_ch, z_ch, bz_ch, slot_ch, quar_ch, st) -> None:
+        """After the fused kernel: quarantine the alarmed satellites, run the probation of the
+        excluded ones, count rejected epochs (and reset after too many)."""
+        mon = self.monitor
+        cfg = self.config.fde
+        for c in np.flatnonzero(flag_ch == KU.ALARMED):
+            p = int(prn[c])
+            detail = mon.alarm_detail(p, float(z_ch[c]), float(bz_ch[c]))
+            mon.start_quarantine(p, t)
+            if self.nb and slot_ch[c] >= 0:
+                self._reset_slot(int(slot_ch[c]), float(self._slot_sigma2[slot_ch[c]]))
+            self.events.add(t, "satellite_fault", f"{detail}; excluded for {cfg.quarantine_s:g} s")
+        qc = np.flatnonzero(quar_ch & (flag_ch == KU.QUARANTINED))
+        if qc.size:
+            for i, detail in mon.probation(prn[qc], z_ch[qc], t):
+                self.events.add(t, "satellite_readmitted", detail)
+        if status == KU.EPOCH_REJECTED:
+            self._rejected_run += 1
+            if self._rejected_run == 1:
+                self.events.add(t, "gnss_epoch_rejected", f"chi2 {st[KU.ST_T]:.1f} of the pseudoranges too large "
+                                                          f"after {cfg.max_exclusions} exclusions")
+            if self._rejected_run >= cfg.reset_after:
+                self._gnss_reset(t)
+        else:
+            self._rejected_run = 0
+
+    def _epoch(self, obs, k, alt_rows) -> UpdateStats:
+        L = LAYOUT
+        n = self.n
+        mon = self.monitor
+        if obs is None:
+            y, H, R, prns, slots, quar = self._empty_pr
+            yr, Hr, Rr, prr_row, prr_ok = self._empty_prr
+            t = self.t
+        else:
+            t = float(obs.t[k])
+            mode = int(obs.mode[k])
+            if self._mode_prev is not None and mode != self._mode_prev:
+                self.events.add(t, "receiver_mode", f"{self._mode_prev} -> {mode}")
+            self._mode_prev = mode
+            ctx = self.context(t)
+            if not self.clock_initialized:
+                self._initialize_clock(ctx, obs, k)
+            slip_keep = self._slip_filter(obs, k, t)
+            if self.nb and t >= self._next_retire:
+                self._retire_slots(t)
+                self._next_retire = t + 1.0
+            y, H, R, ch = self._pr_rows(ctx, obs, k)
+            prns = obs.prn[k, ch]
+            slots = np.full(len(y), -1, dtype=np.int64)
+            if self.nb:
+                slot_ch = self._slot_channels(obs.prn[k], obs.elevation[k], t)
+                self._touch_slots(slot_ch, obs.elevation[k], t)
+                slots = slot_ch[ch]
+                if not np.all(slots >= 0):  # no slot for it (more satellites than slots): not used
+                    keep = slots >= 0
+                    y, H, R, ch, prns, slots = y[keep], H[keep], R[keep], ch[keep], prns[keep], slots[keep]
+                if len(y):
+                    y = y + self.range_bias[slots]
+                    H[np.arange(len(y)), L.n + slots] = 1.0
+            quar = mon.excluded(prns) if mon is not None and mon.any_excluded else np.zeros(len(y), dtype=bool)
+            self._epoch_bias = (ch, slots)
+            yr, Hr, Rr, prr_row, prr_ok = self._empty_prr
+            if self.config.use_pseudorange_rate and len(y):
+                yr, Hr, Rr, chr_ = self._prr_rows(ctx, obs, k)
+                pos = np.full(obs.prn.shape[1], -1, dtype=np.int64)
+                pos[ch] = np.arange(len(ch))
+                prr_row = pos[chr_]
+                prr_ok = slip_keep[chr_]
+        g_pos, g_neg = (mon.g_pos, mon.g_neg) if mon is not None else (_NO_CUSUM, _NO_CUSUM)
+        status, flag, z, bz, prr_flag, alt_flag, st = self._epoch_update(
+            self.P, self.dx, y, H, R, prns, slots, L.n, self.range_bias, self._slot_sigma2, quar, yr, Hr, Rr, prr_row,
+            prr_ok, alt_rows[0], alt_rows[1], alt_rows[2], self.config.gate_sigma, self.config.min_satellites,
+            self.config.fde, self._chi2, g_pos, g_neg)
+        if obs is None:
+            return _stats(st)
+        zc = np.full(obs.prn.shape[1], np.nan)
+        bzc = zc.copy()
+        zc[ch] = z
+        bzc[ch] = bz
+        self._epoch_z = (zc, bzc)
+        # ---- integrity bookkeeping
+        if mon is not None and len(y) and (status != KU.EPOCH_OK or self._rejected_run or quar.any()
+                                           or (flag == KU.ALARMED).any()):
+            cfg = self.config.fde
+            for i in np.flatnonzero(flag == KU.ALARMED):
+                prn = int(prns[i])
+                detail = mon.alarm_detail(prn, float(z[i]), float(bz[i]))
+                mon.start_quarantine(prn, t)
+                if self.nb:
+                    self._reset_slot(int(slots[i]), float(self._slot_sigma2[slots[i]]))
+                self.events.add(t, "satellite_fault", f"{detail}; excluded for {cfg.quarantine_s:g} s")
+            qi = np.flatnonzero(quar)
+            if qi.size:
+                for i, detail in mon.probation(prns[qi], z[qi], t):
+                    self.events.add(t, "satellite_readmitted", detail)
+            if status == KU.EPOCH_REJECTED:
+                self._rejected_run += 1
+                if self._rejected_run == 1:
+                    self.events.add(t, "gnss_epoch_rejected", f"chi2 {st[KU.ST_T]:.1f} of "
+                                    f"{int(np.sum(~quar))} satellites too large after {cfg.max_exclusions} exclusions")
+                if self._rejected_run >= cfg.reset_after:
+                    self._gnss_reset(t)
+            else:
+                self._rejected_run = 0
+        n_pr = int(st[KU.ST_PR_USED] + st[KU.ST_PR_REJ]) if status == KU.EPOCH_OK else 0
+        self._sky_event(t, n_pr)
+        out = _stats(st)
+        if self.config.use_pseudorange_rate and status == KU.EPOCH_OK and not len(yr) \
+                and self._t_prev_epoch is not None and self.config.prr_clock_mean_rate and ctx.rate_interval_s is None:
+            out = out._replace(prr_discarded=int(np.sum(self.pseudorange_rate.usable(obs, k))))
+        self._capture_clock(t)
+        return out
+
+    def _gnss_reset(self, t: float) -> None:
+        """After ``reset_after`` rejected epochs in a row: the clock and the position and
+        velocity are widened to the reset sigmas (their correlations dropped), so that the
+        measurements are accepted again."""
+        L = LAYOUT
+        c = self.config
+        for blk, sigma in ((L.pos, c.reset_pos_sigma_m), (L.vel, c.reset_vel_sigma_mps),
+                           (L.clock_bias, c.clock_bias_sigma0), (L.clock_drift, c.clock_drift_sigma0)):
+            self.P[blk, :] = 0.0
+            self.P[:, blk] = 0.0
+            self.P[blk, blk] = np.eye(blk.stop - blk.start) * sigma**2
+        self.events.add(t, "gnss_reset", f"{self._rejected_run} epochs rejected in a row: position, velocity and "
+                                          f"clock covariance widened")
+        self._rejected_run = 0
+
+    def _capture_clock(self, t_epoch: float) -> None:
+        """Start the delayed clock state at this epoch: clock_bias_prev := clock_bias (estimate,
+        pending error estimate and covariance row), so the next epoch's rates see this one."""
+        L = LAYOUT
+        b, bp = L.clock_bias, L.clock_bias_prev
+        self.clock_bias_prev = self.clock_bias + self.clock_drift * (t_epoch - self.t)
+        self.dx[bp] = self.dx[b]
+        self.P[bp, :] = self.P[b, :]
+        self.P[:, bp] = self.P[:, b]
+        self._t_prev_epoch = t_epoch
+
+    def feedback(self) -> None:
+        """Closed loop: apply the error estimate to the nav state, biases, clock and range
+        biases; reset it.
+
+        ``C = exp([phi x]) C_hat`` inverts ``C_hat = (I - [phi x]) C``. The covariance is kept
+        as it is: the reset's Jacobian differs from I by [dphi x] / 2 (second order).
+        """
+        if self.config.use_numba:
+            KU._feedback_kernel(self.pos_e, self.vel_e, self.C_e_b, self.ba, self.bg, self.omega_ib_b, self._sc,
+                                      self.range_bias, self.dx, self._cols)
+            return
+        dx = self.dx
+        if not np.any(dx):
+            return
+        L = LAYOUT
+        self.pos_e = self.pos_e - dx[L.pos]
+        self.vel_e = self.vel_e - dx[L.vel]
+        self.C_e_b = rotvec_to_dcm(dx[L.att]) @ self.C_e_b
+        self.ba = self.ba - dx[L.ba]
+        self.bg = self.bg - dx[L.bg]
+        self.omega_ib_b = self.omega_ib_b + dx[L.bg]
+        self._sc = self._sc - dx[L.clock_bias.start : L.alt_bias.stop]
+        if self.nb:
+            self.range_bias = self.range_bias - dx[L.n:]
+        self.dx = np.zeros(self.n)
+
+    def checkpoint(self) -> tuple:
+        """What :meth:`restore` needs to undo a correction (the state before it)."""
+        return (self.P.copy(), self.dx.copy(), self._sc.copy(), self._t_prev_epoch)
+
+    def restore(self, cp: tuple) -> None:
+        self.P, self.dx, self._sc, self._t_prev_epoch = cp[0].copy(), cp[1].copy(), cp[2].copy(), cp[3]
+
+    def state_vector(self) -> np.ndarray:
+        """(ba, bg, clock bias, drift, clock bias at the previous epoch, alt bias) as one (10,)
+        array (the non-nav estimates)."""
+        return np.concatenate((self.ba, self.bg, self._sc))

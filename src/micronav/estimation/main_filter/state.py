@@ -1,0 +1,100 @@
+"""The main filter's state layout (:data:`LAYOUT`, 19 core states; the range-bias slots follow
+them, :mod:`.slots`), its constants, the nav context the measurement models linearise about
+and the per-correction counts (:class:`UpdateStats`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from micronav.estimation import kalman_update as KU
+from micronav.estimation import strapdown
+from micronav.estimation.layout import StateLayout
+
+#: The main filter's error state (estimated minus true), see the module docstring.
+LAYOUT = StateLayout(
+    (
+        ("pos", 3),
+        ("vel", 3),
+        ("att", 3),
+        ("ba", 3),
+        ("bg", 3),
+        ("clock_bias", 1),
+        ("clock_drift", 1),
+        ("clock_bias_prev", 1),
+        ("alt_bias", 1),
+    )
+)
+
+_ECEF = strapdown.EarthFixedFrame.ecef()
+#: the nav-error part of the state: (pos, vel, att)
+_NAV9 = slice(LAYOUT.pos.start, LAYOUT.att.stop)
+#: the 15 states shared with MICRONAV15 (same order: pos, vel, att, ba, bg)
+_NAV15 = slice(LAYOUT.pos.start, LAYOUT.bg.stop)
+#: largest |measurement time - filter time| that the linear extrapolation of the context covers
+_MAX_TIME_OFFSET_S = 0.1
+#: the gravity gradient is re-evaluated after the position moved this far (its relative change
+#: is 3 dr / r ~ 2e-3)
+_GRADIENT_REFRESH_M = 5000.0
+#: number of core states (the range-bias slots follow)
+L_N = LAYOUT.n
+
+_EMPTY_ROWS = (np.zeros(0), np.zeros((0, LAYOUT.n)), np.zeros(0))
+_NO_CUSUM = np.zeros(1)
+_NO_SLOT = np.zeros(0, dtype=np.int64)
+_NO_QUAR = np.zeros(0, dtype=bool)
+_ZERO3 = np.zeros(3)
+_NO_DECAY = np.zeros(0)
+
+
+@dataclass
+class NavContext:
+    """The nav state the measurement models linearise about (attributes documented in
+    :mod:`.measurements.pseudorange` and :mod:`.measurements.altimeter`)."""
+
+    pos_e: np.ndarray
+    vel_e: np.ndarray
+    C_e_b: np.ndarray
+    omega_ib_b: np.ndarray
+    clock_bias_m: float
+    clock_drift_mps: float
+    alt_bias_m: float
+    clock_bias_prev_m: float = 0.0
+    rate_interval_s: float | None = None
+
+
+class UpdateStats(NamedTuple):
+    """Counts of one correction: used and gated-out pseudoranges, rates and altimeter samples,
+    the NIS (sum of squared normalised innovations of the used ones) with its dof, the
+    pseudoranges excluded by the FDE (quarantined satellites, epoch exclusions, rejected
+    epochs) and the rates discarded (across a cycle slip, an excluded satellite, or a missed
+    receiver epoch)."""
+
+    pr_used: int = 0
+    pr_rejected: int = 0
+    prr_used: int = 0
+    prr_rejected: int = 0
+    alt_used: int = 0
+    alt_rejected: int = 0
+    nis: float = 0.0
+    dof: int = 0
+    pr_excluded: int = 0
+    prr_discarded: int = 0
+    nis_pr: float = 0.0
+    nis_prr: float = 0.0
+    nis_alt: float = 0.0
+
+    def plus(self, other: "UpdateStats") -> "UpdateStats":
+        return UpdateStats(*(a + b for a, b in zip(self, other)))
+
+
+def _stats(st: np.ndarray) -> "UpdateStats":
+    """UpdateStats from the ``stats`` output of :func:`._kernels.epoch_update`."""
+    used = int(st[KU.ST_PR_USED] + st[KU.ST_PRR_USED] + st[KU.ST_ALT_USED])
+    return UpdateStats(int(st[KU.ST_PR_USED]), int(st[KU.ST_PR_REJ]), int(st[KU.ST_PRR_USED]), int(st[KU.ST_PRR_REJ]),
+                       int(st[KU.ST_ALT_USED]), int(st[KU.ST_ALT_REJ]), float(st[KU.ST_NIS]), used,
+                       int(st[KU.ST_PR_EXCL]), int(st[KU.ST_PRR_DISC]), float(st[KU.ST_NIS_PR]), float(st[KU.ST_NIS_PRR]),
+                       float(st[KU.ST_NIS_ALT]))
+
