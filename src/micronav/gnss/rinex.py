@@ -1,22 +1,36 @@
-"""RINEX 2 navigation and observation files -> frozen dataclasses of numpy arrays.
+"""RINEX 2 navigation and observation files -> frozen dataclasses of numpy arrays; dispatch to
+:mod:`micronav.gnss.rinex3` for RINEX 3.
 
 This is the I/O edge of :mod:`micronav.gnss`: nothing downstream sees xarray or text.
 
-* Navigation (GPS, RINEX 2.xx ``N``): the values are read by ``georinex`` (it handles the two
-  nav files of ``/work/shared/data/gnss`` correctly), after a line-by-line structural check of
-  our own. The check exists because georinex cannot say *where* a file is wrong: it skips an
+* Navigation (RINEX 2.xx ``N``, GPS): a line-by-line reader of our own. Every one of the 29
+  broadcast-orbit values is parsed where it stands (file, line and field named on error).
+  georinex (which reads the nav files of the repository's test data correctly) is the
+  independent reference in the tests. We do not read values through it: it skips an
   unparseable epoch line silently (``except ValueError: continue``), drops every record of a
   satellite that has two records with the same Toc (a ``logging.warning`` only), and fails on
-  a bad number with a bare ``ValueError`` without file or line. We therefore validate first
-  (raising :class:`RinexError` with file, line and field) and afterwards verify that georinex
-  returned exactly the records we counted.
-* Observations (RINEX 2.xx ``O``): a minimal reader of our own, **not** georinex. georinex
-  1.16 ``obs2`` gets the epoch time wrong by up to 1 ms: it converts the seconds field with
-  ``int(float(s) % 1 * 1e6)`` (``"30.0050000"`` -> 4999 us) and then truncates the epoch
-  array to ``datetime64[ms]``, so ``00:59:30.005`` of ``07590920.05o`` becomes
+  a bad number with a bare ``ValueError`` without file or line.
+* Observations (RINEX 2.xx ``O``, all systems): a reader of our own, **not** georinex.
+  georinex 1.16 ``obs2`` gets the epoch time wrong by up to 1 ms: it converts the seconds
+  field with ``int(float(s) % 1 * 1e6)`` (``"30.0050000"`` -> 4999 us) and then truncates the
+  epoch array to ``datetime64[ms]``, so ``00:59:30.005`` of ``07590920.05o`` becomes
   ``00:59:30.004``. One millisecond moves a GPS satellite ~3.9 m along its orbit and changes
   a pseudorange by up to ~0.8 m -- not acceptable for positioning. It also treats epoch flag
   6 (cycle-slip records) as observations and ignores the receiver clock offset field.
+  :func:`read_obs_mixed` returns every system (:class:`MixedObs`); :func:`read_obs` its GPS
+  part as :class:`ObsData`, which is what :mod:`micronav.gnss.spp` takes.
+
+Tolerance (docs/gnss.md, "Reading files"): files in the wild break the letter of the format
+in small ways. Where the meaning is certain the readers accept the deviation, record it in the
+result (``deviations``, a tuple of :class:`Deviation`) and say it in one line per file on
+stderr (a warning of the logger ``micronav.gnss.rinex``): numbers off the column grid in header
+records (read by blank separation when that gives the expected count and the fixed columns do
+not agree), CRLF line endings, lower-case codes and labels, missing header records that the
+reading does not need, blank lines between records, event epochs (flags 2-5) whose header
+records are applied where they matter (``# / TYPES OF OBSERV``) and skipped otherwise, and
+cycle-slip epochs (flag 6, skipped). What cannot be read safely -- a truncated epoch or
+record, a count that does not match -- is refused with a :class:`RinexError` naming the file,
+the line and what was expected.
 
 Times are GPS time as ``(week, sow)``: integer GPS week (continuous, not modulo 1024) and
 float seconds of week. ``sow`` keeps ~1e-10 s resolution, which a single float of seconds
@@ -27,9 +41,12 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import re
 import types
+import logging
+from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,15 +56,21 @@ SECONDS_PER_WEEK = 604800.0
 #: the GPS time origin, 1980-01-06 00:00:00 GPS
 GPS_EPOCH = _dt.datetime(1980, 1, 6)
 _GPS_EPOCH_ORDINAL = GPS_EPOCH.toordinal()
+#: one line per file read with accepted deviations (with no handler set up: plain stderr)
+_log = logging.getLogger("micronav.gnss.rinex")
 
 __all__ = [
     "SECONDS_PER_WEEK",
     "RinexError",
+    "Deviation",
     "EphemerisTable",
     "NavData",
     "ObsData",
+    "MixedObs",
     "read_nav",
     "read_obs",
+    "read_obs_mixed",
+    "rinex_version",
     "calendar_to_gps",
     "gps_seconds",
     "gps_to_iso",
@@ -69,6 +92,74 @@ class RinexError(ValueError):
         super().__init__(f"{where}: {what}")
 
 
+@dataclass(frozen=True)
+class Deviation:
+    """One accepted departure from the letter of the RINEX format.
+
+    ``file`` as given, ``line`` 1-based (None: the whole file), ``kind`` one of
+    :data:`DEVIATION_KINDS`, ``assumed`` what the reader took it to mean.
+    """
+
+    file: str
+    line: int | None
+    kind: str
+    assumed: str
+
+    def __str__(self) -> str:
+        where = f"{self.file}:{self.line}" if self.line is not None else self.file
+        return f"{where}: {self.kind}: {self.assumed}"
+
+
+#: the kinds of accepted deviation
+DEVIATION_KINDS = (
+    "crlf",  # CRLF (or CR) line endings
+    "lower-case",  # lower-case file type, system letter, observation code or header label
+    "off-grid",  # numbers or labels off the fixed column grid
+    "missing-header",  # a header record the format asks for and the reading can do without
+    "blank-line",  # blank lines between records or at the end
+    "event",  # an event epoch (flags 2-5) and its header records
+    "cycle-slip",  # an epoch with flag 6 (cycle-slip records), skipped
+    "satellite-id",  # a blank-padded satellite number ('G 7') in RINEX 3
+    "duplicate",  # an identical second copy of a navigation record, dropped
+)
+#: recorded occurrences per kind and file; the rest are counted in one closing record
+_MAX_PER_KIND = 20
+
+
+class _Deviations:
+    """Collects the deviations of one file and says them once (see module doc)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+        self.items: list[Deviation] = []
+        self.counts: Counter = Counter()
+        self.first_line: dict[str, int | None] = {}
+
+    def add(self, line: int | None, kind: str, assumed: str) -> None:
+        assert kind in DEVIATION_KINDS, kind
+        self.counts[kind] += 1
+        self.first_line.setdefault(kind, line)
+        if self.counts[kind] <= _MAX_PER_KIND:
+            self.items.append(Deviation(self.path, line, kind, assumed))
+
+    def result(self) -> tuple[Deviation, ...]:
+        out = list(self.items)
+        for kind, c in self.counts.items():
+            if c > _MAX_PER_KIND:
+                out.append(Deviation(self.path, None, kind, f"{c - _MAX_PER_KIND} more of this kind"))
+        return tuple(out)
+
+    def warn(self) -> None:
+        if not self.counts:
+            return
+        parts = []
+        for kind, c in self.counts.items():
+            ln = self.first_line[kind]
+            parts.append(f"{kind} x{c}" + (f" (first at line {ln})" if ln is not None else ""))
+        _log.warning("%s: read with %d accepted deviation(s) from the RINEX format: %s",
+                     self.path, sum(self.counts.values()), ", ".join(parts))
+
+
 # --------------------------------------------------------------------------------------------
 # time helpers
 # --------------------------------------------------------------------------------------------
@@ -80,14 +171,6 @@ def calendar_to_gps(year, month, day, hour=0, minute=0, second=0.0):
     days = _dt.date(int(year), int(month), int(day)).toordinal() - _GPS_EPOCH_ORDINAL
     week, dow = divmod(days, 7)
     return int(week), dow * 86400.0 + int(hour) * 3600.0 + int(minute) * 60.0 + float(second)
-
-
-def _datetime64_to_gps(t64):
-    """GPS (week int array, sow float array) of numpy datetime64 values in the GPS scale."""
-    ns = (np.asarray(t64, dtype="datetime64[ns]") - np.datetime64(GPS_EPOCH, "ns")).astype(np.int64)
-    week = ns // (604800 * 10**9)
-    rem = ns - week * (604800 * 10**9)
-    return week.astype(np.int64), rem.astype(np.float64) * 1e-9
 
 
 def gps_seconds(week, sow):
@@ -113,12 +196,22 @@ def _two_digit_year(yy: int) -> int:
     return 1900 + yy if yy >= 80 else 2000 + yy
 
 
-def _read_lines(path: Path) -> list[str]:
+def _read_lines(path: Path, dev: _Deviations | None = None) -> list[str]:
+    """The file's lines without line ends; CR and CRLF ends are read as LF (a deviation)."""
     try:
-        with open(path, "r", encoding="ascii", errors="replace") as f:
-            return f.read().splitlines()
+        with open(path, "rb") as f:
+            raw = f.read()
     except OSError as e:
         raise RinexError(path, None, f"cannot open: {e.strerror or e}") from e
+    text = raw.decode("ascii", errors="replace")
+    if "\r" in text:
+        if dev is not None:
+            dev.add(None, "crlf", "CRLF (or CR) line endings read as LF")
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+    return lines
 
 
 def _dfloat(text: str) -> float:
@@ -126,29 +219,117 @@ def _dfloat(text: str) -> float:
     return float(text.strip().replace("D", "E").replace("d", "e"))
 
 
-def _header_end(path: Path, lines: list[str]) -> int:
+#: a Fortran number as written in navigation records (numbers may touch: '1.2D-04-3.4D-12')
+_FNUM = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[DdEe][+-]?\d+)?")
+
+#: header labels that the readers look for (a label found off columns 61-80 is recognised)
+_LABELS = (
+    "RINEX VERSION / TYPE", "END OF HEADER", "MARKER NAME", "APPROX POSITION XYZ",
+    "ANTENNA: DELTA H/E/N", "INTERVAL", "# / TYPES OF OBSERV", "SYS / # / OBS TYPES",
+    "TIME OF FIRST OBS", "TIME OF LAST OBS", "LEAP SECONDS", "ION ALPHA", "ION BETA",
+    "IONOSPHERIC CORR", "PGM / RUN BY / DATE", "GLONASS SLOT / FRQ #",
+)
+
+
+def _header_end(path: Path, lines: list[str], dev: _Deviations | None = None) -> int:
     for i, ln in enumerate(lines):
-        if ln[60:].strip() == "END OF HEADER":
+        if ln[60:].strip().upper() == "END OF HEADER":
+            return i
+    for i, ln in enumerate(lines):
+        if ln.rstrip().upper().endswith("END OF HEADER") and len(ln.rstrip()) < 90:
+            if dev is not None:
+                dev.add(i + 1, "off-grid", "label 'END OF HEADER' not in columns 61-80: taken as the header end")
             return i
     raise RinexError(path, None, "header: no 'END OF HEADER' record (label in columns 61-80)")
 
 
-def _version_type(path: Path, lines: list[str], expect_type: str) -> float:
+def _header_records(lines: list[str], h_end: int, dev: _Deviations) -> list[tuple[int, str, str]]:
+    """``(line number, LABEL, body)`` of each header line before END OF HEADER.
+
+    Labels are upper-cased (a ``lower-case`` deviation when that changed them); a known label
+    that ends the line off columns 61-80 is recognised (``off-grid``), its body cut before it.
+    """
+    out = []
+    for j, ln in enumerate(lines[:h_end]):
+        label, body = ln[60:].strip(), ln[:60]
+        if label != label.upper() and label.upper() in _LABELS:
+            dev.add(j + 1, "lower-case", f"header label {label!r} read as {label.upper()!r}")
+            label = label.upper()
+        if label not in _LABELS:
+            tail = ln.rstrip()
+            for known in _LABELS:
+                if tail.upper().endswith(known) and len(tail) - len(known) != 60:
+                    dev.add(j + 1, "off-grid", f"label {known!r} found in columns "
+                            f"{len(tail) - len(known) + 1}-{len(tail)}, not from column 61")
+                    label, body = known, tail[: len(tail) - len(known)]
+                    break
+        out.append((j + 1, label, body))
+    return out
+
+
+def _header_numbers(path, dev, lineno, label, body, n, width, fmt, conv=float, first=0, more_ok=False):
+    """``n`` numbers of a header record at the fixed columns ``first + width * k``.
+
+    When blank separation gives ``n`` numbers (or at least ``n`` with ``more_ok``) and the
+    fixed columns fail or read other values, the numbers are off the grid: the separated
+    values are taken and an ``off-grid`` deviation recorded. Numbers that touch each other
+    can only be read on the grid.
+    """
+    fixed = None
+    try:
+        fixed = [conv(body[first + width * k : first + width * (k + 1)]) for k in range(n)]
+    except ValueError:
+        pass
+    split = None
+    toks = body.split()
+    if len(toks) == n or (more_ok and len(toks) > n):
+        try:
+            split = [conv(t) for t in toks[:n]]
+        except ValueError:
+            split = None
+    if split is not None and fixed != split:
+        dev.add(lineno, "off-grid", f"{label}: numbers off the {fmt} columns, read by blank separation as "
+                + " ".join(str(v) for v in split))
+        return split
+    if fixed is not None:
+        return fixed
+    raise RinexError(path, lineno, f"header record {label!r}: unreadable numbers in {body[:60]!r}")
+
+
+def rinex_version(path, lines: list[str] | None = None, dev: _Deviations | None = None):
+    """``(version, file type, system letter)`` from the first line (type and system upper-cased).
+
+    Accepts RINEX 2.xx and 3.0x; raises :class:`RinexError` on anything else.
+    """
+    path = Path(path)
+    if lines is None:
+        lines = _read_lines(path)
     if not lines:
         raise RinexError(path, 1, "empty file: expected a 'RINEX VERSION / TYPE' header line")
     ln = lines[0]
-    if "RINEX VERSION / TYPE" not in ln[60:]:
+    if "RINEX VERSION / TYPE" not in ln[60:].upper():
         raise RinexError(path, 1, f"expected 'RINEX VERSION / TYPE' in columns 61-80, got {ln[60:].strip()!r}")
     try:
         version = float(ln[:9])
     except ValueError:
-        raise RinexError(path, 1, f"RINEX version: expected a number in columns 1-9, got {ln[:9]!r}") from None
-    if not 2.0 <= version < 3.0:
-        raise RinexError(path, 1, f"RINEX version {version}: expected a RINEX 2.xx file")
-    ftype = ln[20:21]
-    if ftype != expect_type:
-        raise RinexError(path, 1, f"file type {ftype!r} in column 21: expected {expect_type!r}")
-    return version
+        toks = ln[:20].split()
+        try:
+            version = float(toks[0])
+        except (ValueError, IndexError):
+            raise RinexError(path, 1, f"RINEX version: expected a number in columns 1-9, got {ln[:9]!r}") from None
+        if dev is not None:
+            dev.add(1, "off-grid", f"RINEX version {toks[0]!r} not in columns 1-9: read as {version}")
+    if not 2.0 <= version < 4.0:
+        raise RinexError(path, 1, f"RINEX version {version}: expected a RINEX 2.xx or 3.0x file")
+    ftype, sysc = ln[20:21], ln[40:41]
+    if dev is not None and (ftype.islower() or sysc.islower()):
+        dev.add(1, "lower-case", f"file type {ftype!r} / system {sysc!r} read as upper case")
+    return version, ftype.upper(), sysc.upper()
+
+
+def _expect_type(path, ftype: str, expect: str) -> None:
+    if ftype != expect:
+        raise RinexError(path, 1, f"file type {ftype!r} in column 21: expected {expect!r}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -250,10 +431,13 @@ class EphemerisTable:
 
 @dataclass(frozen=True)
 class NavData:
-    """A RINEX 2 GPS navigation file: the records plus the header's Klobuchar coefficients.
+    """A broadcast navigation file: the GPS records plus the header's Klobuchar coefficients.
 
     ``iono_alpha`` (s, s/semicircle, s/semicircle^2, s/semicircle^3) and ``iono_beta``
     (s, s/semicircle, ...) as in IS-GPS-200; NaN (4,) when the header has none.
+    ``records``: every record of the file, all systems, in file order, as
+    ``(satellite 'G01', toc week, toc sow)`` -- Toc as written, in the system's own time scale
+    (GPS, GST, BDT, UTC(SU) for GLONASS...). ``deviations``: see the module doc.
     """
 
     path: str
@@ -262,18 +446,76 @@ class NavData:
     iono_alpha: np.ndarray
     iono_beta: np.ndarray
     leap_seconds: int | None
+    records: tuple[tuple[str, int, float], ...] = ()
+    deviations: tuple[Deviation, ...] = ()
 
 
-def _check_nav_structure(path: Path, lines: list[str], h_end: int):
-    """Validate the records line by line; return the list of (line, prn, toc datetime)."""
+def _record_numbers(path, dev, lines, i, n_lines, starts0, starts, names, optional, sat, width=19):
+    """The numbers of one navigation record (lines ``i`` .. ``i + n_lines - 1``), NaN where an
+    optional field is blank. Each line is read on the fixed grid and, as a check, as a run of
+    Fortran numbers after its lead-in: when the run has one number per field and the grid
+    fails or reads other values, the run is taken (``off-grid``)."""
+    vals: list[float] = []
+    k = 0
+    for j in range(n_lines):
+        body = lines[i + j]
+        cols = starts0 if j == 0 else starts
+        here = names[k : k + len(cols)]
+        if not here:
+            break
+        fixed, err = [], None
+        for c, name in zip(cols, here):
+            text = body[c : c + width]
+            if text.strip():
+                try:
+                    fixed.append(_dfloat(text))
+                except ValueError:
+                    err = (c, name, f"expected a number like ' 0.123456789012D-03', got {text!r}")
+                    break
+            elif name in optional:
+                fixed.append(np.nan)
+            else:
+                err = (c, name, "is blank: expected a number")
+                break
+        run = _FNUM.findall(body[cols[0] :])
+        if len(run) == len(here):
+            run_v = [_dfloat(t) for t in run]
+            if err is not None or not np.array_equal(fixed, run_v, equal_nan=True):
+                dev.add(i + j + 1, "off-grid", f"{sat}: numbers off the D19.12 columns, read as a run of numbers")
+                fixed, err = run_v, None
+        if err is not None:
+            c, name, what = err
+            if "blank" in what:
+                raise RinexError(path, i + j + 1, f"{sat} field {name} (columns {c + 1}-{c + width}) {what}")
+            raise RinexError(path, i + j + 1, f"{sat} field {name} (columns {c + 1}-{c + width}): {what}")
+        if "d" in body:
+            dev.add(i + j + 1, "lower-case", f"{sat}: lower-case exponent letter 'd' read as 'D'")
+        vals += fixed
+        k += len(here)
+    return vals
+
+
+def _skip_blank(lines, i, dev, what="record"):
+    """Index of the next non-blank line from ``i``; blank lines are a ``blank-line`` deviation."""
+    j = i
+    while j < len(lines) and not lines[j].strip():
+        j += 1
+    if j > i:
+        where = "at the end of the file" if j >= len(lines) else f"before the {what} at line {j + 1}"
+        dev.add(i + 1, "blank-line", f"{j - i} blank line(s) {where}: ignored")
+    return j
+
+
+def _nav2_records(path: Path, lines: list[str], h_end: int, dev: _Deviations):
+    """Parse the records: list of ``(line, prn, toc datetime, 29 values)``."""
     records = []
     i = h_end + 1
     n = len(lines)
-    while i < n:
+    while True:
+        i = _skip_blank(lines, i, dev)
+        if i >= n:
+            break
         ln = lines[i]
-        if not ln.strip():
-            i += 1
-            continue
         lineno = i + 1
         try:
             prn = int(ln[0:2])
@@ -288,7 +530,7 @@ def _check_nav_structure(path: Path, lines: list[str], h_end: int):
             raise RinexError(path, lineno, f"PRN {prn}: expected 1..32 for GPS")
         try:
             toc = _dt.datetime(_two_digit_year(yy), mo, dd, hh, mi) + _dt.timedelta(seconds=sec)
-        except ValueError as e:
+        except (ValueError, OverflowError) as e:
             raise RinexError(path, lineno, f"record epoch: invalid date/time ({e})") from None
         if i + 8 > n:
             raise RinexError(
@@ -296,109 +538,105 @@ def _check_nav_structure(path: Path, lines: list[str], h_end: int):
                 f"record of PRN {prn} is truncated: expected 8 lines, the file ends after {n - i}",
             )
         # numeric fields: 3 on the epoch line (col 23..), 4 per continuation line (col 4..)
-        k = 0
-        for j in range(8):
-            body = lines[i + j]
-            starts = (22, 41, 60) if j == 0 else (3, 22, 41, 60)
-            for c in starts:
-                if k >= len(_NAV_FIELDS):
-                    break
-                name = _NAV_FIELDS[k]
-                text = body[c : c + 19]
-                if text.strip():
-                    try:
-                        _dfloat(text)
-                    except ValueError:
-                        raise RinexError(
-                            path, i + j + 1,
-                            f"PRN {prn} field {name} (columns {c + 1}-{c + 19}): expected a number "
-                            f"like ' 0.123456789012D-03', got {text!r}",
-                        ) from None
-                elif name not in _NAV_OPTIONAL:
-                    raise RinexError(
-                        path, i + j + 1,
-                        f"PRN {prn} field {name} (columns {c + 1}-{c + 19}) is blank: expected a number",
-                    )
-                k += 1
-        records.append((lineno, prn, toc))
+        vals = _record_numbers(path, dev, lines, i, 8, (22, 41, 60), (3, 22, 41, 60),
+                               _NAV_FIELDS, _NAV_OPTIONAL, f"PRN {prn}")
+        records.append((lineno, prn, toc, vals))
         i += 8
     return records
 
 
-def read_nav(path) -> NavData:
-    """Read a RINEX 2.xx GPS navigation file (values through georinex, see module doc).
+def _kepler_table(path, rows, what="ephemeris") -> EphemerisTable:
+    """An :class:`EphemerisTable` from ``(prn, toc_week, toc_sow, 29 values)`` rows."""
+    cols: dict[str, np.ndarray] = {}
+    vals = np.array([r[3] for r in rows], dtype=float).reshape(len(rows), len(_NAV_FIELDS))
+    for k, name in enumerate(_NAV_FIELDS):
+        cols[name] = vals[:, k]
+    cols["prn"] = np.array([r[0] for r in rows], dtype=np.int64)
+    cols["toc_week"] = np.array([r[1] for r in rows], dtype=np.int64)
+    cols["toc"] = np.array([r[2] for r in rows], dtype=float)
+    # the week of Toe: the Toc week, moved by one where Toe and Toc straddle a week boundary
+    d = cols["toe"] - cols["toc"]
+    cols["toe_week"] = cols["toc_week"] - (d > SECONDS_PER_WEEK / 2) + (d < -SECONDS_PER_WEEK / 2)
+    return EphemerisTable.from_columns(cols)
 
+
+def _drop_duplicates(path, dev, records):
+    """Refuse a second record of a satellite with the same Toc and other values; drop an
+    identical copy (a ``duplicate`` deviation: merged broadcast files repeat records)."""
+    seen: dict = {}
+    out = []
+    for rec in records:
+        lineno, sat, toc, vals = rec[:4]
+        key = (sat, toc)
+        if key in seen:
+            first_line, first_vals = seen[key]
+            if np.array_equal(np.asarray(first_vals), np.asarray(vals), equal_nan=True):
+                dev.add(lineno, "duplicate", f"{sat} record with Toc {toc} repeats line {first_line}: dropped")
+                continue
+            name = f"PRN {sat}" if isinstance(sat, int) else sat
+            raise RinexError(
+                path, lineno,
+                f"{name} has a second record with Toc {toc} (first at line {first_line}) and other values: "
+                "expected one record per satellite and Toc",
+            )
+        seen[key] = (lineno, vals)
+        out.append(rec)
+    return out
+
+
+def read_nav(path) -> NavData:
+    """Read a RINEX 2.xx GPS or RINEX 3.0x (mixed) navigation file (see module doc).
+
+    The ephemeris table holds the GPS records (all systems are listed in ``records``).
     Raises :class:`RinexError` naming the file, the line and the field on a malformed file.
     """
-    import georinex  # local: keep import-time light
-
     path = Path(path)
-    lines = _read_lines(path)
-    version = _version_type(path, lines, "N")
-    h_end = _header_end(path, lines)
+    dev = _Deviations(path)
+    lines = _read_lines(path, dev)
+    version, ftype, sysc = rinex_version(path, lines, dev)
+    if version >= 3.0:
+        from micronav.gnss import rinex3
+
+        return rinex3.read_nav3(path, lines, version, ftype, sysc, dev)
+    _expect_type(path, ftype, "N")
+    h_end = _header_end(path, lines, dev)
 
     alpha = np.full(4, np.nan)
     beta = np.full(4, np.nan)
     leap = None
-    for j, ln in enumerate(lines[:h_end]):
-        label = ln[60:].strip()
+    for lineno, label, body in _header_records(lines, h_end, dev):
         if label in ("ION ALPHA", "ION BETA"):
             try:
-                vals = [_dfloat(ln[2 + 12 * m : 14 + 12 * m]) for m in range(4)]
-            except ValueError:
-                raise RinexError(path, j + 1, f"{label}: expected 4 numbers (2X,4D12.4), got {ln[:60]!r}") from None
+                vals = _header_numbers(path, dev, lineno, label, body, 4, 12, "2X,4D12.4", _dfloat, first=2)
+            except RinexError:
+                raise RinexError(path, lineno, f"{label}: expected 4 numbers (2X,4D12.4), got {body!r}") from None
             (alpha if label == "ION ALPHA" else beta)[:] = vals
         elif label == "LEAP SECONDS":
             try:
-                leap = int(ln[:6])
-            except ValueError:
-                raise RinexError(path, j + 1, f"LEAP SECONDS: expected an integer (I6), got {ln[:6]!r}") from None
+                leap = _header_numbers(path, dev, lineno, label, body, 1, 6, "I6", int, more_ok=True)[0]
+            except RinexError:
+                raise RinexError(path, lineno, f"LEAP SECONDS: expected an integer (I6), got {body[:6]!r}") from None
 
-    records = _check_nav_structure(path, lines, h_end)
+    records = _nav2_records(path, lines, h_end, dev)
     if not records:
         raise RinexError(path, h_end + 2, "no ephemeris records after the header")
-    seen = {}
-    for lineno, prn, toc in records:
-        key = (prn, toc)
-        if key in seen:
-            # georinex would silently drop every record of this satellite
-            raise RinexError(
-                path, lineno,
-                f"PRN {prn} has a second record with Toc {toc} (first at line {seen[key]}): "
-                "expected one record per PRN and Toc",
-            )
-        seen[key] = lineno
-
-    try:
-        ds = georinex.load(path)
-    except Exception as e:  # georinex raises bare exceptions without a line number
-        raise RinexError(path, None, f"georinex could not read the navigation data: {type(e).__name__}: {e}") from e
-
-    sv = [str(s) for s in ds["sv"].values]
-    sqrt_a = ds["sqrtA"].values  # (time, sv)
-    it, js = np.nonzero(np.isfinite(sqrt_a))
-    if len(it) != len(records):
-        raise RinexError(
-            path, None,
-            f"georinex returned {len(it)} ephemeris records, the file holds {len(records)}: expected all",
-        )
-    cols: dict[str, np.ndarray] = {}
-    for name, gname in _GEORINEX_NAME.items():
-        cols[name] = ds[gname].values[it, js].astype(float)
-    cols["prn"] = np.array([int(sv[j][1:]) for j in js])
-    toc_week, toc_sow = _datetime64_to_gps(ds["time"].values[it])
-    cols["toc_week"] = toc_week
-    cols["toc"] = toc_sow
-    # the week of Toe: the Toc week, moved by one where Toe and Toc straddle a week boundary
-    d = cols["toe"] - toc_sow
-    cols["toe_week"] = toc_week - (d > SECONDS_PER_WEEK / 2) + (d < -SECONDS_PER_WEEK / 2)
+    records = _drop_duplicates(path, dev, records)
+    rows, listed = [], []
+    for _, prn, toc, vals in records:
+        w, s = calendar_to_gps(toc.year, toc.month, toc.day, toc.hour, toc.minute,
+                               toc.second + toc.microsecond * 1e-6)
+        rows.append((prn, w, s, vals))
+        listed.append((f"G{prn:02d}", w, s))
+    dev.warn()
     return NavData(
         path=str(path),
         version=version,
-        ephemeris=EphemerisTable.from_columns(cols),
+        ephemeris=_kepler_table(path, rows),
         iono_alpha=alpha,
         iono_beta=beta,
         leap_seconds=leap,
+        records=tuple(listed),
+        deviations=dev.result(),
     )
 
 
@@ -409,7 +647,8 @@ def read_nav(path) -> NavData:
 
 @dataclass(frozen=True)
 class ObsData:
-    """A RINEX 2.xx observation file, GPS satellites only, as (M epochs, S satellites) arrays.
+    """GPS observations of a RINEX file (2.xx, or the GPS part of 3.0x), as (M epochs, S
+    satellites) arrays.
 
     ``week`` (M,) int and ``sow`` (M,) float: receive time tags (receiver clock, GPS scale);
     ``epoch_flag`` (M,) 0 or 1 (event epochs 2-6 are consumed, not returned);
@@ -417,7 +656,9 @@ class ObsData:
     ``prn`` (S,) int, sorted; ``obs[code]`` (M, S) value in RINEX units (pseudorange m,
     phase cycles, Doppler Hz, SNR as written), NaN where absent; ``lli[code]`` / ``ssi[code]``
     (M, S) int8, 0 where blank. ``approx_pos_e`` (3,) the header position, m (NaN if absent);
-    ``antenna_delta_hen`` (3,) m.
+    ``antenna_delta_hen`` (3,) m. From a RINEX 3 file the codes are the RINEX 3 ones
+    (``C1C``...) plus the RINEX 2 names where the signal is certain (``C1`` = ``C1C``, ``P2`` =
+    ``C2W``..., :data:`RINEX2_ALIASES`).
     """
 
     path: str
@@ -435,6 +676,7 @@ class ObsData:
     obs: Mapping[str, np.ndarray]
     lli: Mapping[str, np.ndarray]
     ssi: Mapping[str, np.ndarray]
+    deviations: tuple[Deviation, ...] = ()
 
     def __len__(self) -> int:
         return len(self.sow)
@@ -457,7 +699,131 @@ class ObsData:
     D1 = property(lambda self: self.get("D1"), doc="L1 Doppler (M, S), Hz")
 
 
-def _parse_epoch_line(path, lineno, ln):
+#: RINEX 2 GPS observable -> the RINEX 3 codes of the same signal, first present one used
+#: (RINEX 3.04 table 4 and appendix: C/A on L1 is 1C, P(Y) and semi-codeless Z-tracking 1P/1W/1Y)
+RINEX2_ALIASES = {
+    "C1": ("C1C",), "L1": ("L1C",), "D1": ("D1C",), "S1": ("S1C",),
+    "P1": ("C1W", "C1P", "C1Y"), "P2": ("C2W", "C2P", "C2Y"),
+    "L2": ("L2W", "L2P", "L2Y"), "D2": ("D2W", "D2P", "D2Y"), "S2": ("S2W", "S2P", "S2Y"),
+    "C5": ("C5Q", "C5X", "C5I"), "L5": ("L5Q", "L5X", "L5I"),
+}
+
+
+@dataclass(frozen=True)
+class MixedObs:
+    """Every system's observations of a RINEX 2.xx or 3.0x observation file.
+
+    As :class:`ObsData`, but ``sv`` (S,) holds satellite names (``'G01'``, ``'R11'``,
+    ``'E24'``...; sorted) and ``obs_types`` maps each system letter to its codes (RINEX 2: the
+    one list of the file). ``obs[code]`` is (M, S) for the union of the codes, NaN where a
+    satellite's system has no such code. ``time_system`` ('GPS', 'GLO', 'GAL', 'BDT'...) is the
+    scale of ``week`` / ``sow`` (TIME OF FIRST OBS; GPS assumed when absent).
+    ``file_system`` the letter in column 41 of the first line (``'M'`` for mixed).
+    """
+
+    path: str
+    version: float
+    file_system: str
+    marker_name: str
+    approx_pos_e: np.ndarray
+    antenna_delta_hen: np.ndarray
+    interval_s: float
+    time_system: str
+    obs_types: Mapping[str, tuple[str, ...]]
+    week: np.ndarray
+    sow: np.ndarray
+    epoch_flag: np.ndarray
+    rx_clock_offset_s: np.ndarray
+    sv: tuple[str, ...]
+    obs: Mapping[str, np.ndarray]
+    lli: Mapping[str, np.ndarray]
+    ssi: Mapping[str, np.ndarray]
+    deviations: tuple[Deviation, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.sow)
+
+    @property
+    def systems(self) -> tuple[str, ...]:
+        """The system letters of the satellites seen, sorted."""
+        return tuple(sorted({s[0] for s in self.sv}))
+
+    def gps(self) -> ObsData:
+        """The GPS satellites as :class:`ObsData` (RINEX 3 codes plus :data:`RINEX2_ALIASES`)."""
+        cols = np.array([j for j, s in enumerate(self.sv) if s[0] == "G"], dtype=np.int64)
+        prn = np.array([int(self.sv[j][1:]) for j in cols], dtype=np.int64)
+        codes = list(self.obs_types.get("G", ()))
+        if not codes and self.version < 3.0 and self.obs_types:
+            codes = list(next(iter(self.obs_types.values())))
+        src = {c: c for c in codes}
+        if self.version >= 3.0:
+            for old, new in RINEX2_ALIASES.items():
+                hit = next((c for c in new if c in codes), None)
+                if hit is not None and old not in src:
+                    src[old] = hit
+        mp = types.MappingProxyType
+        m = len(self.sow)
+
+        def take(d, code, fill, dtype):
+            if code in d:
+                return d[code][:, cols]
+            return np.full((m, len(cols)), fill, dtype=dtype)
+
+        return ObsData(
+            path=self.path, version=self.version, marker_name=self.marker_name,
+            obs_types=tuple(src), approx_pos_e=self.approx_pos_e,
+            antenna_delta_hen=self.antenna_delta_hen, interval_s=self.interval_s,
+            week=self.week, sow=self.sow, epoch_flag=self.epoch_flag,
+            rx_clock_offset_s=self.rx_clock_offset_s, prn=prn,
+            obs=mp({k: take(self.obs, c, np.nan, float) for k, c in src.items()}),
+            lli=mp({k: take(self.lli, c, 0, np.int8) for k, c in src.items()}),
+            ssi=mp({k: take(self.ssi, c, 0, np.int8) for k, c in src.items()}),
+            deviations=self.deviations,
+        )
+
+
+def _assemble(rows, all_codes):
+    """(M, S) arrays per code from per-epoch ``{sv: (codes, vals, llis, ssis)}`` dicts."""
+    svs = tuple(sorted({s for r in rows for s in r}))
+    col = {s: j for j, s in enumerate(svs)}
+    kidx = {c: k for k, c in enumerate(all_codes)}
+    m, n_s, n_c = len(rows), len(svs), len(all_codes)
+    vals = np.full((m, n_s, n_c), np.nan)
+    lli = np.zeros((m, n_s, n_c), dtype=np.int8)
+    ssi = np.zeros((m, n_s, n_c), dtype=np.int8)
+    for e, r in enumerate(rows):
+        for s, (codes, v, l_, s_) in r.items():
+            ks = [kidx[c] for c in codes[: len(v)]]
+            vals[e, col[s], ks] = v
+            lli[e, col[s], ks] = l_
+            ssi[e, col[s], ks] = s_
+    mp = types.MappingProxyType
+    return (svs, mp({c: vals[:, :, k] for k, c in enumerate(all_codes)}),
+            mp({c: lli[:, :, k] for k, c in enumerate(all_codes)}),
+            mp({c: ssi[:, :, k] for k, c in enumerate(all_codes)}))
+
+
+def _obs_field(path, lineno, sv, code, fld, c0):
+    """One F14.3,I1,I1 observation field -> (value or NaN, lli, ssi)."""
+    v = fld[:14]
+    try:
+        val = float(v) if v.strip() else np.nan
+        lli = int(fld[14]) if len(fld) > 14 and fld[14].strip() else 0
+        ssi = int(fld[15]) if len(fld) > 15 and fld[15].strip() else 0
+    except ValueError:
+        raise RinexError(
+            path, lineno,
+            f"satellite {sv} observable {code} (columns {c0 + 1}-{c0 + 16}): "
+            f"expected F14.3 plus LLI and signal-strength digits, got {fld!r}",
+        ) from None
+    return val, lli, ssi
+
+
+#: the first 32 columns of a RINEX 2 epoch line (to tell a missing satellite record)
+_EPOCH2_RE = re.compile(r"^ [ \d]\d [ \d]\d [ \d]\d [ \d]\d [ \d]\d [ \d]\d\.\d{7}  \d[ \d]{2}\d")
+
+
+def _parse_epoch_line(path, lineno, ln, prev_epoch=None):
     # event epochs (flag 2..5) may leave the date blank
     if not ln[:26].strip():
         try:
@@ -474,20 +840,24 @@ def _parse_epoch_line(path, lineno, ln):
         flag = int(ln[26:29])
         nsat = int(ln[29:32])
     except ValueError:
+        hint = (f" (or the satellite count of the epoch at line {prev_epoch} does not match its records)"
+                if prev_epoch is not None else "")
         raise RinexError(
             path, lineno,
             "epoch line: expected ' yy mm dd hh mm ss.sssssss  f nnn' (1X,I2.2,4(1X,I2),F11.7,2X,I1,I3), "
-            f"got {ln[:32]!r}",
+            f"got {ln[:32]!r}{hint}",
         ) from None
     if not 0 <= flag <= 6:
         raise RinexError(path, lineno, f"epoch flag {flag} (column 29): expected 0..6")
     if not 0.0 <= sec < 61.0:
         raise RinexError(path, lineno, f"epoch seconds {sec_text.strip()!r}: expected 0 <= s < 61")
+    if nsat < 0:
+        raise RinexError(path, lineno, f"number of satellites {nsat} (columns 30-32): expected >= 0")
     # integer 1e-7 s ticks: the field is F11.7, so this is exact (no float truncation)
     ticks = int(round(sec * 1e7))
     try:
         week, sow = calendar_to_gps(_two_digit_year(yy), mo, dd, hh, mi, 0.0)
-    except ValueError as e:
+    except (ValueError, OverflowError) as e:
         raise RinexError(path, lineno, f"epoch date: {e}") from None
     clk_text = ln[68:80]
     try:
@@ -497,74 +867,146 @@ def _parse_epoch_line(path, lineno, ln):
     return week, sow + ticks * 1e-7, flag, nsat, clk
 
 
-def read_obs(path) -> ObsData:
-    """Read a RINEX 2.xx observation file (our own reader; see the module doc for why).
+def _obs2_types(path, dev, recs):
+    """``# / TYPES OF OBSERV`` from its header records ``[(line, body)]`` -> list of codes.
 
-    GPS satellites only ('G' or blank system letter); other systems are skipped. Raises
-    :class:`RinexError` with file, line and field on a malformed file.
-    """
-    path = Path(path)
-    lines = _read_lines(path)
-    version = _version_type(path, lines, "O")
-    sys_char = lines[0][40:41]
-    if sys_char not in (" ", "G", "M"):
-        raise RinexError(path, 1, f"satellite system {sys_char!r} (column 41): expected 'G', 'M' or blank")
-    h_end = _header_end(path, lines)
+    The count is I6; the codes are read by blank separation (they hold no blanks), an
+    ``off-grid`` deviation where that differs from the 9(4X,A2) columns; upper-cased."""
+    lineno0, body0 = recs[0]
+    try:
+        n_types = int(body0[:6])
+    except ValueError:
+        n_types = None
+        toks = body0.split()
+        if toks and toks[0].isdigit():
+            n_types = int(toks[0])
+            dev.add(lineno0, "off-grid", f"# / TYPES OF OBSERV: count {n_types} not in columns 1-6")
+            body0 = body0.replace(toks[0], " " * len(toks[0]), 1)
+        if n_types is None:
+            raise RinexError(path, lineno0, f"header record '# / TYPES OF OBSERV': unreadable numbers in {body0[:60]!r}")
+    codes = []
+    for k, (lineno, body) in enumerate(recs):
+        text = (body0 if k == 0 else body)[6:60]
+        grid = [text[c : c + 6].strip() for c in range(0, 54, 6) if text[c : c + 6].strip()]
+        split = text.split()
+        if split != grid:
+            dev.add(lineno, "off-grid", "# / TYPES OF OBSERV: codes off the 6-column grid, read by blank separation")
+        if any(t != t.upper() for t in split):
+            dev.add(lineno, "lower-case", f"observation codes {' '.join(split)!r} read as upper case")
+        codes += [t.upper() for t in split]
+    if len(codes) != n_types:
+        raise RinexError(path, recs[0][0], f"'# / TYPES OF OBSERV': header says {n_types} types, lists {len(codes)}")
+    return codes
 
-    marker = ""
-    approx = np.full(3, np.nan)
-    delta = np.zeros(3)
-    interval = np.nan
-    types_: list[str] = []
-    n_types = None
-    for j, ln in enumerate(lines[:h_end]):
-        label = ln[60:].strip()
-        try:
-            if label == "MARKER NAME":
-                marker = ln[:60].strip()
-            elif label == "APPROX POSITION XYZ":
-                approx = np.array([float(ln[c : c + 14]) for c in (0, 14, 28)])
-            elif label == "ANTENNA: DELTA H/E/N":
-                delta = np.array([float(ln[c : c + 14]) for c in (0, 14, 28)])
-            elif label == "INTERVAL":
-                interval = float(ln[:10])
-            elif label == "# / TYPES OF OBSERV":
-                if n_types is None:
-                    n_types = int(ln[:6])
-                types_ += [ln[c : c + 6].strip() for c in range(6, 60, 6) if ln[c : c + 6].strip()]
-        except ValueError:
-            raise RinexError(path, j + 1, f"header record {label!r}: unreadable numbers in {ln[:60]!r}") from None
-    if n_types is None:
+
+def _sat_id(path, dev, lineno, s, default_sys):
+    """A satellite field 'G13' / ' 13' / 'g13' -> 'G13' (system letter upper-cased)."""
+    sysc = s[:1]
+    try:
+        if len(s) < 3 or not s[1:].strip():
+            raise ValueError
+        prn = int(s[1:])
+    except ValueError:
+        raise RinexError(path, lineno, f"satellite {s!r} in the epoch's list: expected a system letter and a 2-digit PRN") from None
+    if sysc == " ":
+        sysc = default_sys
+    elif sysc.islower():
+        dev.add(lineno, "lower-case", f"satellite {s!r} read as {sysc.upper()}{prn:02d}")
+        sysc = sysc.upper()
+    if not sysc.isalpha() or not 0 <= prn <= 99:
+        raise RinexError(path, lineno, f"satellite {s!r} in the epoch's list: expected a system letter and a 2-digit PRN")
+    return f"{sysc}{prn:02d}"
+
+
+def _time_system(body: str, dev: _Deviations | None = None, lineno: int | None = None) -> str:
+    """The time system of TIME OF FIRST OBS (A3 in columns 49-51; '' when blank). A system
+    name off those columns (after the six numbers) is taken as an ``off-grid`` deviation."""
+    t = body[48:51].strip().upper()
+    toks = body[:60].split()
+    if len(toks) == 7 and toks[6].isalpha() and toks[6].upper() != t:
+        if dev is not None:
+            dev.add(lineno, "off-grid", f"TIME OF FIRST OBS: time system {toks[6]!r} not in columns 49-51")
+        t = toks[6].upper()
+    return t
+
+
+def _read_obs2(path: Path, lines: list[str], version: float, sysc: str, dev: _Deviations) -> MixedObs:
+    """RINEX 2.xx observations, every system (see module doc)."""
+    if sysc not in (" ", "G", "R", "E", "S", "M"):
+        raise RinexError(path, 1, f"satellite system {sysc!r} (column 41): expected G, R, E, S, M or blank")
+    default_sys = sysc if sysc in "RES" and sysc != " " else "G"
+    h_end = _header_end(path, lines, dev)
+
+    marker, approx, delta, interval, tsys = None, None, None, np.nan, None
+    type_recs: list[tuple[int, str]] = []
+    for lineno, label, body in _header_records(lines, h_end, dev):
+        if label == "MARKER NAME":
+            marker = body.strip()
+        elif label == "APPROX POSITION XYZ":
+            approx = np.array(_header_numbers(path, dev, lineno, label, body, 3, 14, "3F14.4"))
+        elif label == "ANTENNA: DELTA H/E/N":
+            delta = np.array(_header_numbers(path, dev, lineno, label, body, 3, 14, "3F14.4"))
+        elif label == "INTERVAL":
+            interval = _header_numbers(path, dev, lineno, label, body, 1, 10, "F10.3")[0]
+        elif label == "TIME OF FIRST OBS":
+            tsys = _time_system(body, dev, lineno) or "GPS"
+        elif label == "# / TYPES OF OBSERV":
+            type_recs.append((lineno, body))
+    if not type_recs:
         raise RinexError(path, None, "header: no '# / TYPES OF OBSERV' record")
-    if len(types_) != n_types:
-        raise RinexError(path, None, f"'# / TYPES OF OBSERV': header says {n_types} types, lists {len(types_)}")
-    n_lines_sat = (n_types + 4) // 5
+    types_ = _obs2_types(path, dev, type_recs)
+    for name, val, assumed in (("MARKER NAME", marker, "no name"),
+                               ("APPROX POSITION XYZ", approx, "position unknown (NaN)"),
+                               ("ANTENNA: DELTA H/E/N", delta, "zero antenna offsets"),
+                               ("TIME OF FIRST OBS", tsys, "GPS time")):
+        if val is None:
+            dev.add(None, "missing-header", f"no {name!r} record: {assumed}")
+    marker = marker or ""
+    approx = np.full(3, np.nan) if approx is None else approx
+    delta = np.zeros(3) if delta is None else delta
+    tsys = tsys or "GPS"
 
+    all_codes = list(types_)
     weeks, sows, flags, clks = [], [], [], []
-    rows: list[dict[int, tuple[list[float], list[int], list[int]]]] = []
+    rows: list[dict] = []
     i = h_end + 1
     n = len(lines)
-    while i < n:
+    prev_epoch = None
+    while True:
+        i = _skip_blank(lines, i, dev, "epoch")
+        if i >= n:
+            break
         ln = lines[i]
-        if not ln.strip():
-            i += 1
-            continue
         lineno = i + 1
-        week, sow, flag, nsat, clk = _parse_epoch_line(path, lineno, ln)
-        if flag >= 2:
-            # event: nsat special records follow (header lines for flags 2-5, cycle-slip
-            # observation records for flag 6); none of them is an observation epoch
-            if flag == 6:
-                skip = nsat * n_lines_sat + max(0, (nsat - 1) // 12)
-            else:
-                skip = nsat
-                for s in lines[i + 1 : i + 1 + nsat]:
-                    if s[60:].strip() == "# / TYPES OF OBSERV":
-                        raise RinexError(path, lineno, "observation types change mid-file: not supported")
+        n_types = len(types_)
+        n_lines_sat = (n_types + 4) // 5
+        week, sow, flag, nsat, clk = _parse_epoch_line(path, lineno, ln, prev_epoch)
+        prev_epoch = lineno
+        if flag == 6:
+            skip = nsat * n_lines_sat + max(0, (nsat - 1) // 12)
+            dev.add(lineno, "cycle-slip", f"epoch flag 6 with {nsat} cycle-slip record(s): skipped")
             i += 1 + skip
             continue
+        if flag >= 2:
+            # event: nsat header records follow; # / TYPES OF OBSERV is applied, the rest skipped
+            if i + 1 + nsat > n:
+                raise RinexError(path, lineno, f"event epoch announces {nsat} header records, the file ends")
+            block = lines[i + 1 : i + 1 + nsat]
+            recs = _header_records(block + ["END"], len(block), dev)
+            new_types = [(i + 1 + ln_, body) for ln_, lab, body in recs if lab == "# / TYPES OF OBSERV"]
+            labels = sorted({lab for _, lab, _ in recs if lab}) or ["none"]
+            applied = ""
+            if new_types:
+                types_ = _obs2_types(path, dev, new_types)
+                all_codes += [c for c in types_ if c not in all_codes]
+                applied = f"; new observation types {' '.join(types_)} applied"
+            if not (flag == 4 and labels in (["COMMENT"], ["none"])):  # comments only: nothing lost
+                dev.add(lineno, "event", f"event flag {flag} with {nsat} header record(s) ({', '.join(labels)}): "
+                        f"skipped{applied}")
+            i += 1 + nsat
+            continue
         # satellite list: 12 per line, continuation lines from column 33
-        sats: list[str] = []
+        sats: list[tuple[str, str]] = []
         sat_line = ln
         k = 0
         while len(sats) < nsat:
@@ -574,41 +1016,33 @@ def read_obs(path) -> ObsData:
                     raise RinexError(path, lineno, f"epoch announces {nsat} satellites, the file ends")
                 sat_line = lines[i]
             for m in range(min(12, nsat - len(sats))):
-                sats.append(sat_line[32 + 3 * m : 35 + 3 * m])
+                raw = sat_line[32 + 3 * m : 35 + 3 * m]
+                sats.append((raw, _sat_id(path, dev, i + 1, raw, default_sys)))
             k += 1
-        epoch_obs: dict[int, tuple[list[float], list[int], list[int]]] = {}
-        for s in sats:
-            sysc = s[:1]
-            try:
-                if len(s) < 3:
-                    raise ValueError
-                prn = int(s[1:])
-            except ValueError:
-                raise RinexError(path, i + 1, f"satellite {s!r} in the epoch's list: expected a system letter and a 2-digit PRN") from None
+        codes_now = tuple(types_)
+        epoch_obs: dict = {}
+        for raw, sv in sats:
             vals, llis, ssis = [], [], []
             for m in range(n_lines_sat):
                 i += 1
                 if i >= n:
                     raise RinexError(path, lineno, f"epoch data end early: expected {nsat} satellites x {n_lines_sat} lines")
                 body = lines[i]
+                if _EPOCH2_RE.match(body):
+                    raise RinexError(
+                        path, i + 1,
+                        f"an epoch line where satellite {raw} of the epoch at line {lineno} was expected: "
+                        f"the epoch announces {nsat} satellites, fewer records follow",
+                    )
                 for c in range(5):
                     kt = 5 * m + c
                     if kt >= n_types:
                         break
-                    fld = body[16 * c : 16 * c + 16]
-                    v = fld[:14]
-                    try:
-                        vals.append(float(v) if v.strip() else np.nan)
-                        llis.append(int(fld[14]) if len(fld) > 14 and fld[14].strip() else 0)
-                        ssis.append(int(fld[15]) if len(fld) > 15 and fld[15].strip() else 0)
-                    except ValueError:
-                        raise RinexError(
-                            path, i + 1,
-                            f"satellite {s} observable {types_[kt]} (columns {16 * c + 1}-{16 * c + 16}): "
-                            f"expected F14.3 plus LLI and signal-strength digits, got {fld!r}",
-                        ) from None
-            if sysc in (" ", "G"):
-                epoch_obs[prn] = (vals, llis, ssis)
+                    v, l_, s_ = _obs_field(path, i + 1, raw, types_[kt], body[16 * c : 16 * c + 16], 16 * c)
+                    vals.append(v)
+                    llis.append(l_)
+                    ssis.append(s_)
+            epoch_obs[sv] = (codes_now, vals, llis, ssis)
         weeks.append(week)
         sows.append(sow)
         flags.append(flag)
@@ -618,32 +1052,42 @@ def read_obs(path) -> ObsData:
 
     if not rows:
         raise RinexError(path, h_end + 2, "no observation epochs after the header")
-    prns = np.array(sorted({p for r in rows for p in r}), dtype=np.int64)
-    col = {int(p): j for j, p in enumerate(prns)}
-    M, S = len(rows), len(prns)
-    vals = np.full((M, S, n_types), np.nan)
-    lli = np.zeros((M, S, n_types), dtype=np.int8)
-    ssi = np.zeros((M, S, n_types), dtype=np.int8)
-    for e, r in enumerate(rows):
-        for p, (v, l_, s_) in r.items():
-            vals[e, col[p]] = v
-            lli[e, col[p]] = l_
-            ssi[e, col[p]] = s_
-    mp = types.MappingProxyType
-    return ObsData(
-        path=str(path),
-        version=version,
-        marker_name=marker,
-        obs_types=tuple(types_),
-        approx_pos_e=approx,
-        antenna_delta_hen=delta,
-        interval_s=interval,
-        week=np.array(weeks, dtype=np.int64),
-        sow=np.array(sows, dtype=float),
-        epoch_flag=np.array(flags, dtype=np.int8),
-        rx_clock_offset_s=np.array(clks, dtype=float),
-        prn=prns,
-        obs=mp({t: vals[:, :, k] for k, t in enumerate(types_)}),
-        lli=mp({t: lli[:, :, k] for k, t in enumerate(types_)}),
-        ssi=mp({t: ssi[:, :, k] for k, t in enumerate(types_)}),
+    svs, obs, lli, ssi = _assemble(rows, all_codes)
+    return MixedObs(
+        path=str(path), version=version, file_system=sysc.strip() or "G", marker_name=marker,
+        approx_pos_e=approx, antenna_delta_hen=delta, interval_s=interval, time_system=tsys,
+        obs_types=types.MappingProxyType({s: tuple(all_codes) for s in sorted({v[0] for v in svs})}),
+        week=np.array(weeks, dtype=np.int64), sow=np.array(sows, dtype=float),
+        epoch_flag=np.array(flags, dtype=np.int8), rx_clock_offset_s=np.array(clks, dtype=float),
+        sv=svs, obs=obs, lli=lli, ssi=ssi, deviations=dev.result(),
     )
+
+
+def read_obs_mixed(path) -> MixedObs:
+    """Read a RINEX 2.xx or 3.0x observation file, every system (see module doc).
+
+    Raises :class:`RinexError` with file, line and field on a malformed file; accepted
+    deviations are in ``deviations`` and said in one line on stderr (module doc).
+    """
+    path = Path(path)
+    dev = _Deviations(path)
+    lines = _read_lines(path, dev)
+    version, ftype, sysc = rinex_version(path, lines, dev)
+    _expect_type(path, ftype, "O")
+    if version >= 3.0:
+        from micronav.gnss import rinex3
+
+        out = rinex3.read_obs3(path, lines, version, sysc, dev)
+    else:
+        out = _read_obs2(path, lines, version, sysc, dev)
+    dev.warn()
+    return out
+
+
+def read_obs(path) -> ObsData:
+    """The GPS observations of a RINEX 2.xx or 3.0x file (:meth:`MixedObs.gps`).
+
+    Other systems are read (and checked) but not returned. Raises :class:`RinexError` with
+    file, line and field on a malformed file.
+    """
+    return read_obs_mixed(path).gps()
