@@ -28,6 +28,9 @@ def _parser() -> argparse.ArgumentParser:
     spp.add_argument("nav", type=Path)
     spp.add_argument("--out", type=Path, default=None, help="CSV file to write")
     spp.add_argument("--mask-deg", type=float, default=15.0)
+    info = gsub.add_parser("info", help="what a RINEX observation or navigation file holds")
+    info.add_argument("file", type=Path)
+    info.add_argument("--json", action="store_true", help="print one JSON object")
     from micronav import cli_campaign
 
     cli_campaign.register(sub)
@@ -62,6 +65,12 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_gnss(args) -> int:
+    if args.gnss_command == "info":
+        from micronav.gnss import info
+
+        summary = info.file_info(args.file)
+        print(info.info_json(summary) if args.json else info.info_text(summary))
+        return 0
     import numpy as np
 
     from micronav.gnss import rinex, spp
