@@ -27,7 +27,7 @@ from pathlib import Path
 _CHILD = r"""
 import inspect, json, sys, time
 import numpy as np
-from micronav import pipeline, scenario
+from micronav import pipeline, scenario, world
 from micronav.core.units import DEG
 from micronav.simulation import imu as imu_sim, sessions as sess_sim, trajectory as traj_sim
 
@@ -40,8 +40,8 @@ plan = traj_sim.mapping_flight(lat=f["lat"], lon=f["lon"], h=f["h"], speed=f["sp
 lazy = "lazy" in inspect.signature(traj_sim.generate_trajectory).parameters
 kw = {"lazy": True} if lazy else {}
 truth, ideal = traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz, **kw)
-spec = pipeline.build_imu_spec(scn.imu)
-rng0 = pipeline._rng(scn.seed, 0, 0)
+spec = scenario.build_imu_spec(scn.imu)
+rng0 = world.rng(scn.seed, 0, world.Stream.IMU)
 errors = imu_sim.worst_case_imu_errors(spec) if scn.imu.worst_case else imu_sim.draw_imu_errors(spec, rng0)
 g, s = scn.geometry, scn.sessions
 antenna = sess_sim.AntennaMotion(np.array(g.apc_lever_m), np.array(g.scan_amplitude_m), g.scan_frequency_hz)
@@ -55,7 +55,7 @@ stages = {
     "generate_trajectory (as simulate_flight)":
         lambda: traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz, **kw),
     "generate_trajectory (every field stored)": lambda: traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz),
-    "simulate_imu": lambda: imu_sim.simulate_imu(ideal, errors, spec, pipeline._rng(scn.seed, 0, 0)),
+    "simulate_imu": lambda: imu_sim.simulate_imu(ideal, errors, spec, world.rng(scn.seed, 0, world.Stream.IMU)),
     "plan_sessions": sessions,
     "simulate_flight": lambda: pipeline.simulate_flight(scn, 0),
 }

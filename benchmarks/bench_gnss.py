@@ -29,7 +29,7 @@ import numpy as np
 
 
 def _setup(duration: float, cache: Path | None):
-    from micronav import pipeline, scenario
+    from micronav import pipeline, scenario, world
     from micronav.core.units import DEG
     from micronav.gnss.constellation import NominalConstellation, default_broadcast
     from micronav.simulation import gnss_receiver as gnss_sim
@@ -57,7 +57,7 @@ def _setup(duration: float, cache: Path | None):
 
     def run():
         return gnss_sim.simulate_gnss(ant_pos_e, ant_vel_e, t, (g.gps_week, g.gps_sow_s), constellation, rcfg,
-                                      pipeline._rng(scn.seed, 0, 10), None)
+                                      world.rng(scn.seed, 0, world.Stream.GNSS), None)
 
     return run
 

@@ -15,7 +15,7 @@ import os
 import statistics
 import time
 
-from micronav import pipeline, scenario
+from micronav import pipeline, scenario, world
 from micronav.estimation import micronav as mn
 from micronav.evaluation import metrics
 
@@ -34,7 +34,7 @@ def main(name: str = "paper-fig6", repeats: int = 5, n_sessions: int = 12) -> di
     scn = scenario.load(name)
     plan, truth, ideal, measured, spec, antenna, sessions = pipeline.simulate_flight(scn)
     chosen = sessions[:: max(1, len(sessions) // n_sessions)][:n_sessions]
-    hands = [pipeline.make_handover(scn, truth, ideal, measured, s.k0, pipeline._rng(scn.seed, 0, 1, s.index))
+    hands = [pipeline.make_handover(scn, truth, ideal, measured, s.k0, world.rng(scn.seed, 0, world.Stream.HANDOVER, s.index))
              for s in chosen]
     logs = {"run_session": [], "session_errors": [], "propagate": []}
     originals = (pipeline.run_session, pipeline.metrics.session_errors, mn.propagate)

@@ -93,7 +93,7 @@ def _flight(duration: float = 3600.0):
 
 
 def bench_stages(args) -> dict:
-    from micronav import pipeline, scenario
+    from micronav import pipeline, scenario, world
     from micronav.core.units import DEG
     from micronav.gnss.constellation import default_broadcast
     from micronav.simulation import altimeter as alt_sim
@@ -112,9 +112,9 @@ def bench_stages(args) -> dict:
     wall, cpu, (truth, ideal) = _median_times(lambda: traj_sim.generate_trajectory(plan, rate_hz=200.0), args.repeats)
     _line("generate_trajectory, 1 h at 200 Hz", wall, cpu)
     out["trajectory_s"] = wall
-    spec = pipeline.build_imu_spec(scn.imu)
+    spec = scenario.build_imu_spec(scn.imu)
     errors = imu_sim.worst_case_imu_errors(spec)
-    wall, cpu, _ = _median_times(lambda: imu_sim.simulate_imu(ideal, errors, spec, pipeline._rng(scn.seed, 0, 0)),
+    wall, cpu, _ = _median_times(lambda: imu_sim.simulate_imu(ideal, errors, spec, world.rng(scn.seed, 0, world.Stream.IMU)),
                                  args.repeats)
     _line("simulate_imu, 1 h", wall, cpu)
     out["imu_s"] = wall
@@ -130,7 +130,7 @@ def bench_stages(args) -> dict:
     def gnss():
         ap, av = traj_sim.lever_point(truth, lever)
         return gnss_sim.simulate_gnss(ap, av, truth.t, (g.gps_week, g.gps_sow_s), const, rcfg,
-                                      pipeline._rng(scn.seed, 0, 10), None)
+                                      world.rng(scn.seed, 0, world.Stream.GNSS), None)
 
     wall, cpu, obs = _median_times(gnss, args.repeats)
     n_sat = float(np.mean(np.sum(np.isfinite(obs.pseudorange_m), axis=1)))
@@ -140,7 +140,7 @@ def bench_stages(args) -> dict:
     acfg = alt_sim.AltimeterConfig(rate_hz=a.rate_hz, bias_m=a.bias_m, k_h=a.height_error_ppm * 1e-6,
                                    k_v=a.speed_error_s, noise_m=a.noise_m)
     wall, cpu, _ = _median_times(lambda: alt_sim.simulate_altimeter(truth.pos_e, truth.vel_e, truth.t, acfg,
-                                                                    pipeline._rng(scn.seed, 0, 11), FlatTerrain(0.0)),
+                                                                    world.rng(scn.seed, 0, world.Stream.ALTIMETER), FlatTerrain(0.0)),
                                  args.repeats)
     _line("simulate_altimeter, 1 h at 20 Hz", wall, cpu)
     out["altimeter_s"] = wall
@@ -151,12 +151,12 @@ def bench_stages(args) -> dict:
 def bench_session(args) -> dict:
     """One 11 s session of paper-fig6 (scenario handover). run_session is timed inside
     pipeline.run_one_session (wrapped), so it gets exactly the pipeline's configuration."""
-    from micronav import pipeline, scenario
+    from micronav import pipeline, scenario, world
 
     scn = scenario.load("paper-fig6")
     plan, truth, ideal, measured, spec, antenna, sessions = pipeline.simulate_flight(scn)
     s = sessions[len(sessions) // 2]
-    hand = pipeline.make_handover(scn, truth, ideal, measured, s.k0, pipeline._rng(scn.seed, 0, 1, s.index))
+    hand = pipeline.make_handover(scn, truth, ideal, measured, s.k0, world.rng(scn.seed, 0, world.Stream.HANDOVER, s.index))
     inner = pipeline.run_session
     spent = []
 

@@ -15,19 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from micronav import pipeline
+from micronav import world
 from micronav import scenario as scn_mod
-from micronav.core import earth
-from micronav.core.rotations import rotvec_to_dcm, small_angle_error
 from micronav.core.types import GnssObservations, ImuSamples
-from micronav.core.units import DEG
+from micronav.core import earth
+from micronav.core.rotations import small_angle_error
 from micronav.estimation import main_filter as mf
 from micronav.estimation import strapdown
-from micronav.gnss.constellation import NominalConstellation, default_broadcast
-from micronav.simulation import altimeter as alt_sim
-from micronav.simulation import gnss_receiver as gnss_sim
-from micronav.simulation import trajectory as traj_sim
-from micronav.simulation.gnss_errors import oscillator_preset
 from micronav.simulation.jamming import JammerConfig
 from micronav.simulation.terrain import FlatTerrain
 from micronav.estimation.terrain_grid import TerrainGrid
@@ -53,10 +47,6 @@ class Flight:
     sim_s: float
 
 
-def _rng(seed: int, *key: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
-
-
 def simulate(duration_s: float = 600.0, seed: int = 1, scenario: str = "paper-1h", mask_deg: float | None = None,
              jammer: JammerConfig | None = None, overrides: tuple[str, ...] = ()) -> Flight:
     """A flight of ``scenario`` shortened to ``duration_s`` with ``seed`` (truth side as
@@ -64,34 +54,13 @@ def simulate(duration_s: float = 600.0, seed: int = 1, scenario: str = "paper-1h
     receiver's elevation mask, ``jammer`` adds a jammer)."""
     t0 = time.perf_counter()
     scn = scn_mod.load(scenario, [f"flight.duration_s={duration_s}", f"seed={seed}", *overrides])
-    plan, truth, ideal, measured, spec, antenna, sessions = pipeline.simulate_flight(scn)
-    g = scn.gnss
-    lever_imu = np.array(scn.geometry.imu_lever_m)
-    terrain = FlatTerrain(scn.altimeter.terrain_height_m)
-    lever_gnss_b = np.array(g.antenna_lever_m) - lever_imu
-    ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_gnss_b)
-    constellation = default_broadcast() if g.constellation == "broadcast" else NominalConstellation()
-    mask = (g.mask_deg if mask_deg is None else mask_deg) * DEG
-    rcfg = gnss_sim.GnssReceiverConfig(rate_hz=g.rate_hz, elevation_mask_rad=mask, dual_frequency=g.dual_frequency,
-                                       oscillator=oscillator_preset(g.oscillator))
-    if jammer is None and scn.jammer.enabled:
-        jammer = JammerConfig(profile_t_s=tuple(scn.jammer.profile_t_s), profile_js_db=tuple(scn.jammer.profile_js_db),
-                              antijam_gain_db=scn.jammer.antijam_gain_db)
-    obs = gnss_sim.simulate_gnss(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s), constellation, rcfg,
-                                 _rng(scn.seed, 0, 10), jammer)
-    a = scn.altimeter
-    acfg = alt_sim.AltimeterConfig(rate_hz=a.rate_hz, bias_m=a.bias_m, k_h=a.height_error_ppm * 1e-6,
-                                   k_v=a.speed_error_s, noise_m=a.noise_m)
-    alt = alt_sim.simulate_altimeter(truth.pos_e, truth.vel_e, truth.t, acfg, _rng(scn.seed, 0, 11), terrain)
-    m = scn.main_filter
-    rng0 = _rng(scn.seed, 0, 12)
-    C_e_n0 = earth.C_n_e(truth.lat[0], truth.lon[0]).T
-    dpos_e = C_e_n0 @ rng0.normal(0.0, m.initial_position_sigma_m, 3)
-    dvel_e = C_e_n0 @ rng0.normal(0.0, m.initial_velocity_sigma_mps, 3)
-    phi_e = C_e_n0 @ rng0.normal(0.0, m.alignment_sigma_deg * DEG, 3)
-    nav0 = strapdown.NavState(truth.pos_e[0] + dpos_e, truth.vel_e[0] + dvel_e, rotvec_to_dcm(-phi_e) @ truth.C_e_b[0])
-    P0 = np.diag(np.r_[np.full(3, m.initial_position_sigma_m**2), np.full(3, m.initial_velocity_sigma_mps**2),
-                       np.full(3, (m.alignment_sigma_deg * DEG) ** 2)])
+    plan, truth, ideal, measured, spec, antenna, sessions = world.simulate_flight(scn)
+    # the altimeter runs whatever the scenario says: the robustness checks always use it
+    sensors = world.simulate_main_sensors(scn, truth, 0, mask_deg=mask_deg, jammer=jammer, altimeter=True)
+    obs, alt, terrain, lever_gnss_b, mask = (sensors.gnss, sensors.altimeter, sensors.terrain, sensors.lever_gnss_b,
+                                             sensors.mask_rad)
+    pos0_e, vel0_e, C_e_b0, P0 = world.initial_state(scn, truth, 0)
+    nav0 = strapdown.NavState(pos0_e, vel0_e, C_e_b0)
     return Flight(scn, measured, obs, alt, nav0, P0, terrain, truth, spec, lever_gnss_b, mask,
                   time.perf_counter() - t0)
 

@@ -16,20 +16,20 @@ from pathlib import Path
 
 import numpy as np
 
-from micronav import __version__, scenario as scn_mod
+from micronav import __version__, scenario as scn_mod, world
 from micronav.core import earth
 from micronav.core.rotations import rotvec_to_dcm, skew
-from micronav.core.sensor_spec import imu_noise_model, imu_preset, spec_from_engineering
+from micronav.core.sensor_spec import imu_noise_model
 from micronav.core.types import ImuSamples
 from micronav.core.units import DEG, DEG_PER_H, G0
 from micronav.estimation.layout import MICRONAV15 as L
 from micronav.estimation.micronav import Handover, MicronavConfig, SessionSolution, run_session
 from micronav.estimation.strapdown import EarthFixedFrame
 from micronav.evaluation import metrics, plots
-from micronav.simulation import imu as imu_sim
 from micronav.simulation import radar as radar_sim
 from micronav.simulation import sessions as sess_sim
 from micronav.simulation import trajectory as traj_sim
+from micronav.world import Stream, simulate_flight
 
 DEFAULT_SCENARIO = "paper-1h"
 
@@ -85,51 +85,6 @@ class RunResult:
     table: str
     main: object | None = None  # main_run.MainRun when the main algorithm ran
     truth: object | None = None
-
-
-def _rng(seed: int, *key: int) -> np.random.Generator:
-    """Independent stream per purpose and session: same seed, same result, any order."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
-
-
-def build_imu_spec(cfg: scn_mod.ImuConfig):
-    spec = spec_from_engineering(dict(cfg.overrides), base=cfg.preset) if cfg.overrides else imu_preset(cfg.preset)
-    if cfg.rate_hz != spec.rate_hz:
-        spec = dataclasses.replace(spec, rate_hz=cfg.rate_hz)
-    return spec
-
-
-def simulate_flight(scn: scn_mod.Scenario, run: int = 0):
-    """Truth of the whole flight and the measured IMU (truth side) for Monte Carlo run ``run``.
-
-    The truth is lazy (``generate_trajectory(..., lazy=True)``): its ``euler``, ``omega_nb_b``,
-    ``omega_ib_b``, ``f_b`` and ``acc_n``, which a run does not read after the IMU simulation,
-    are evaluated (the same values) only if read.
-    """
-    f = scn_mod.si_flight(scn.flight)
-    plan = traj_sim.mapping_flight(
-        lat=f["lat"], lon=f["lon"], h=f["h"], speed=f["speed"], chi0=f["heading"],
-        leg_length=f["leg"] * f["speed"], bank=f["bank"], duration=f["duration"], angle_of_attack=f["aoa"],
-    )
-    truth, ideal = traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz, lazy=True)
-    spec = build_imu_spec(scn.imu)
-    rng = _rng(scn.seed, run, 0)
-    errors = imu_sim.worst_case_imu_errors(spec) if scn.imu.worst_case else imu_sim.draw_imu_errors(spec, rng)
-    measured, _ = imu_sim.simulate_imu(ideal, errors, spec, rng)
-    g = scn.geometry
-    antenna = sess_sim.AntennaMotion(np.array(g.apc_lever_m), np.array(g.scan_amplitude_m), g.scan_frequency_hz)
-    s = scn.sessions
-    sessions = sess_sim.plan_sessions(
-        truth, plan, duration=s.duration_s, depression=s.depression_deg * DEG, squint=s.squint_deg * DEG,
-        side=s.side, antenna=antenna, lever_imu_b=np.array(g.imu_lever_m),
-        terrain_height=scn.altimeter.terrain_height_m,
-    )
-    sessions = [x for x in sessions if x.t0 >= s.start_s - 1e-9]
-    if s.max_sessions is not None:
-        sessions = sessions[: s.max_sessions]
-    if not sessions:
-        raise ValueError("scenario produces no mapping session: make flight.leg_s longer than sessions.duration_s")
-    return plan, truth, ideal, measured, spec, antenna, sessions
 
 
 def make_handover(scn: scn_mod.Scenario, truth, ideal: ImuSamples, measured: ImuSamples, k0: int,
@@ -206,7 +161,7 @@ def run_one_session(scn, truth, ideal, measured, spec, antenna, session, run: in
     g = scn.geometry
     k0, k1 = session.k0, session.k1
     if handover is None:
-        handover = make_handover(scn, truth, ideal, measured, k0, _rng(scn.seed, run, 1, session.index))
+        handover = make_handover(scn, truth, ideal, measured, k0, world.rng(scn.seed, run, Stream.HANDOVER, session.index))
     if config is None:
         config = session_config(scn, spec)
     imu = measured.slice(k0, k1)
@@ -217,7 +172,7 @@ def run_one_session(scn, truth, ideal, measured, spec, antenna, session, run: in
     true_pos_apc, true_vel_apc = sess_sim.apc_trajectory(true_k, antenna, np.array(g.imu_lever_m))
     radar = None
     if scn.radar.enabled:
-        rng_r = _rng(scn.seed, run, 2, session.index)
+        rng_r = world.rng(scn.seed, run, Stream.RADAR, session.index)
         radar = [radar_sim.radar_los_observation(t[-1], true_pos_apc[-1], true_vel_apc[-1], true_k.C_e_b[-1],
                                                  session.scene_e, scn.radar.sigma_mps, rng_r)]
     prev = (measured.dtheta_b[k0 - 1], measured.dvel_b[k0 - 1]) if k0 > 0 else None

@@ -8,7 +8,9 @@ and are converted to SI exactly once by :meth:`Scenario.si`. Built-in scenarios 
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
+from collections.abc import Iterable
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -16,6 +18,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from micronav.core import units
+from micronav.core.sensor_spec import ENGINEERING_KEYS, ImuSpec, imu_preset, spec_from_engineering
 
 
 class ScenarioError(ValueError):
@@ -300,3 +303,70 @@ def si_flight(f: FlightConfig) -> dict:
     return dict(lat=f.lat_deg * units.DEG, lon=f.lon_deg * units.DEG, h=f.h_m, speed=f.speed_mps,
                 heading=f.heading_deg * units.DEG, duration=f.duration_s, leg=f.leg_s,
                 bank=f.turn_bank_deg * units.DEG, aoa=f.angle_of_attack_deg * units.DEG)
+
+
+def build_imu_spec(cfg: ImuConfig) -> ImuSpec:
+    """The IMU datasheet of a scenario's ``[imu]`` section: the preset with the engineering
+    overrides applied, at the section's rate."""
+    spec = spec_from_engineering(dict(cfg.overrides), base=cfg.preset) if cfg.overrides else imu_preset(cfg.preset)
+    if cfg.rate_hz != spec.rate_hz:
+        spec = dataclasses.replace(spec, rate_hz=cfg.rate_hz)
+    return spec
+
+
+IMU_OVERRIDES = "imu.overrides."
+
+
+def _split_imu_override(key: str) -> str | None:
+    """``imu.overrides.accel.bias_instability_g`` or ``imu.overrides."accel.bias_instability_g"``
+    -> ``accel.bias_instability_g``; None for other keys."""
+    k = key.strip()
+    if not k.startswith(IMU_OVERRIDES):
+        return None
+    rest = k[len(IMU_OVERRIDES):].strip()
+    if len(rest) >= 2 and rest[0] == rest[-1] and rest[0] in "\"'":
+        rest = rest[1:-1]
+    return rest
+
+
+def resolve_scenario(source: str | Path, sets: Iterable[str] = (), seed: int | None = None) -> Scenario:
+    """``load(source, sets)`` where a key ``imu.overrides.<engineering key>`` (dotted,
+    optionally quoted) sets one entry of the ``imu.overrides`` dict (``apply_overrides``
+    would split it into nested tables); ``seed`` overrides the scenario's seed.
+
+    Raises :class:`ScenarioError` naming the key.
+    """
+    plain, eng = [], {}
+    for item in sets:
+        if "=" not in item:
+            raise ScenarioError(f"--set {item!r}: expected key=value, e.g. radar.sigma_mps=0.002")
+        key, text = item.split("=", 1)
+        name = _split_imu_override(key)
+        if name is None:
+            plain.append(item)
+            continue
+        if name not in ENGINEERING_KEYS:
+            raise ScenarioError(
+                f"--set {item!r}: key 'imu.overrides.{name}': unknown engineering key; expected one of "
+                f"{', '.join(ENGINEERING_KEYS)}")
+        try:
+            value = float(text.strip())
+        except ValueError:
+            raise ScenarioError(f"--set {item!r}: key 'imu.overrides.{name}' = {text.strip()!r}: "
+                                "expected a number") from None
+        eng[name] = value
+    if seed is not None:
+        plain.append(f"seed={int(seed)}")
+    scn = load(source, plain)
+    if eng:
+        data = scn.model_dump()
+        data["imu"]["overrides"] = {**data["imu"]["overrides"], **eng}
+        try:
+            scn = Scenario.model_validate(data)
+        except ValidationError as exc:
+            raise ScenarioError(f"scenario {source}: imu.overrides: {exc}") from None
+    try:
+        build_imu_spec(scn.imu)
+    except ValueError as exc:
+        raise ScenarioError(f"scenario {source}: key 'imu.overrides': {exc}") from None
+    return scn

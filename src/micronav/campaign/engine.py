@@ -13,7 +13,7 @@ import multiprocessing as mp
 import os
 import signal
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -27,73 +27,13 @@ from micronav import scenario as scn_mod
 from micronav.campaign import stats as st
 from micronav.campaign.progress import Progress
 from micronav.campaign.store import CampaignError, Store, create_or_open
-from micronav.core.sensor_spec import ENGINEERING_KEYS
 from micronav.estimation.layout import MICRONAV15
 from micronav.evaluation import metrics
 
 AXIS = ["x_north", "y_up", "z_east"]
-IMU_OVERRIDES = "imu.overrides."
 
-# ----------------------------------------------------------------------------------------
 # Scenario with --set overrides (including engineering keys of imu.overrides)
-# ----------------------------------------------------------------------------------------
-
-
-def _split_imu_override(key: str) -> str | None:
-    """``imu.overrides.accel.bias_instability_g`` or ``imu.overrides."accel.bias_instability_g"``
-    -> ``accel.bias_instability_g``; None for other keys."""
-    k = key.strip()
-    if not k.startswith(IMU_OVERRIDES):
-        return None
-    rest = k[len(IMU_OVERRIDES):].strip()
-    if len(rest) >= 2 and rest[0] == rest[-1] and rest[0] in "\"'":
-        rest = rest[1:-1]
-    return rest
-
-
-def resolve_scenario(source: str | Path, sets: Iterable[str] = (), seed: int | None = None) -> scn_mod.Scenario:
-    """``scenario.load(source, sets)`` where a key ``imu.overrides.<engineering key>`` (dotted,
-    optionally quoted) sets one entry of the ``imu.overrides`` dict (``scenario.apply_overrides``
-    would split it into nested tables); ``seed`` overrides the scenario's seed.
-
-    Raises :class:`micronav.scenario.ScenarioError` naming the key.
-    """
-    plain, eng = [], {}
-    for item in sets:
-        if "=" not in item:
-            raise scn_mod.ScenarioError(f"--set {item!r}: expected key=value, e.g. radar.sigma_mps=0.002")
-        key, text = item.split("=", 1)
-        name = _split_imu_override(key)
-        if name is None:
-            plain.append(item)
-            continue
-        if name not in ENGINEERING_KEYS:
-            raise scn_mod.ScenarioError(
-                f"--set {item!r}: key 'imu.overrides.{name}': unknown engineering key; expected one of "
-                f"{', '.join(ENGINEERING_KEYS)}")
-        try:
-            value = float(text.strip())
-        except ValueError:
-            raise scn_mod.ScenarioError(f"--set {item!r}: key 'imu.overrides.{name}' = {text.strip()!r}: "
-                                        "expected a number") from None
-        eng[name] = value
-    if seed is not None:
-        plain.append(f"seed={int(seed)}")
-    scn = scn_mod.load(source, plain)
-    if eng:
-        data = scn.model_dump()
-        data["imu"]["overrides"] = {**data["imu"]["overrides"], **eng}
-        try:
-            scn = scn_mod.Scenario.model_validate(data)
-        except Exception as exc:  # pydantic ValidationError
-            raise scn_mod.ScenarioError(f"scenario {source}: imu.overrides: {exc}") from None
-    try:
-        from micronav.pipeline import build_imu_spec
-
-        build_imu_spec(scn.imu)
-    except ValueError as exc:
-        raise scn_mod.ScenarioError(f"scenario {source}: key 'imu.overrides': {exc}") from None
-    return scn
+resolve_scenario = scn_mod.resolve_scenario  # the campaign API's name (it lives in micronav.scenario)
 
 
 # ----------------------------------------------------------------------------------------

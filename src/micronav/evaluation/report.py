@@ -302,7 +302,6 @@ def _fmt(v: float) -> str:
 def _scenario_html(config: dict, toml_text: str) -> str:
     from micronav import scenario as scn_mod
     from micronav.core.sensor_spec import spec_to_engineering
-    from micronav.pipeline import build_imu_spec
 
     out = [f"<p><b>{_esc(config.get('name'))}</b>: {_esc(config.get('description', ''))} "
            f"(seed {_esc(config.get('seed'))})</p>",
@@ -321,7 +320,7 @@ def _scenario_html(config: dict, toml_text: str) -> str:
     out.append('<div class="cfg">' + "".join(tables) + "</div>")
     try:
         scn = scn_mod.Scenario.model_validate(config)
-        eng = spec_to_engineering(build_imu_spec(scn.imu))
+        eng = spec_to_engineering(scn_mod.build_imu_spec(scn.imu))
         rows = "".join(f'<tr><td class="k">{_esc(k)}</td><td>{_fmt(float(v))}</td></tr>' for k, v in eng.items())
         out.append("<p>The IMU in engineering units (preset with overrides, 1 sigma; "
                    f"{'systematic errors at 3 sigma (worst case)' if scn.imu.worst_case else 'errors drawn per run'}"

@@ -1,0 +1,169 @@
+"""The simulated world of one run: the truth and every sensor, drawn from the scenario.
+
+This is the one place where a scenario becomes a flight and its measurements (issue 9, item
+5): :mod:`micronav.pipeline`, :mod:`micronav.main_run`, the campaigns and the scripts all call
+it. It sits above both pillars: it reads the scenario, calls the truth side
+(:mod:`micronav.simulation`) and hands the estimators only what a real installation records.
+
+Randomness: every draw comes from its own stream, keyed by (seed, run, :class:`Stream`,
+session), so a run's result depends on nothing but the scenario and the run index, never on
+the worker, the number of workers or the order in which sessions run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from micronav import scenario as scn_mod
+from micronav.core import earth
+from micronav.core.rotations import rotvec_to_dcm
+from micronav.core.types import GnssObservations
+from micronav.core.units import DEG
+from micronav.gnss.constellation import NominalConstellation, default_broadcast
+from micronav.simulation import altimeter as alt_sim
+from micronav.simulation import gnss_receiver as gnss_sim
+from micronav.simulation import imu as imu_sim
+from micronav.simulation import sessions as sess_sim
+from micronav.simulation import trajectory as traj_sim
+from micronav.simulation.gnss_errors import oscillator_preset
+from micronav.simulation.jamming import JammerConfig
+from micronav.simulation.terrain import FlatTerrain
+
+
+class Stream(IntEnum):
+    """The purpose of a random stream; its value is the stream's key after (seed, run), so
+    the values are part of the results and never change."""
+
+    IMU = 0  #: the IMU unit's errors and noise
+    HANDOVER = 1  #: a drawn handover (``handover.source = 'scenario'``), per session
+    RADAR = 2  #: the radar's line-of-sight velocity noise, per session
+    GNSS = 10  #: the GNSS receiver and the atmosphere
+    ALTIMETER = 11  #: the radar altimeter
+    INITIAL_STATE = 12  #: the external system's initial position, velocity and attitude
+
+
+def rng(seed: int, run: int, stream: Stream, *more: int) -> np.random.Generator:
+    """The generator of ``stream`` in Monte Carlo run ``run`` (``more``: e.g. the session)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(run, int(stream), *more)))
+
+
+@dataclass(frozen=True)
+class Flight:
+    """The truth side of a run: the flight plan, the truth (lazy, see
+    :func:`simulate_flight`), the ideal and the measured IMU increments, the IMU's datasheet
+    (``spec``), the antenna motion and the mapping sessions."""
+
+    plan: object
+    truth: object
+    ideal: object
+    measured: object
+    spec: object
+    antenna: sess_sim.AntennaMotion
+    sessions: list
+
+    def __iter__(self):  # unpacks as the tuple callers used before
+        return iter((self.plan, self.truth, self.ideal, self.measured, self.spec, self.antenna, self.sessions))
+
+
+def simulate_flight(scn: scn_mod.Scenario, run: int = 0) -> Flight:
+    """Truth of the whole flight and the measured IMU (truth side) for Monte Carlo run ``run``.
+
+    The truth is lazy (``generate_trajectory(..., lazy=True)``): its ``euler``, ``omega_nb_b``,
+    ``omega_ib_b``, ``f_b`` and ``acc_n``, which a run does not read after the IMU simulation,
+    are evaluated (the same values) only if read.
+    """
+    f = scn_mod.si_flight(scn.flight)
+    plan = traj_sim.mapping_flight(
+        lat=f["lat"], lon=f["lon"], h=f["h"], speed=f["speed"], chi0=f["heading"],
+        leg_length=f["leg"] * f["speed"], bank=f["bank"], duration=f["duration"], angle_of_attack=f["aoa"],
+    )
+    truth, ideal = traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz, lazy=True)
+    spec = scn_mod.build_imu_spec(scn.imu)
+    r = rng(scn.seed, run, Stream.IMU)
+    errors = imu_sim.worst_case_imu_errors(spec) if scn.imu.worst_case else imu_sim.draw_imu_errors(spec, r)
+    measured, _ = imu_sim.simulate_imu(ideal, errors, spec, r)
+    g = scn.geometry
+    antenna = sess_sim.AntennaMotion(np.array(g.apc_lever_m), np.array(g.scan_amplitude_m), g.scan_frequency_hz)
+    s = scn.sessions
+    sessions = sess_sim.plan_sessions(
+        truth, plan, duration=s.duration_s, depression=s.depression_deg * DEG, squint=s.squint_deg * DEG,
+        side=s.side, antenna=antenna, lever_imu_b=np.array(g.imu_lever_m),
+        terrain_height=scn.altimeter.terrain_height_m,
+    )
+    sessions = [x for x in sessions if x.t0 >= s.start_s - 1e-9]
+    if s.max_sessions is not None:
+        sessions = sessions[: s.max_sessions]
+    if not sessions:
+        raise ValueError("scenario produces no mapping session: make flight.leg_s longer than sessions.duration_s")
+    return Flight(plan, truth, ideal, measured, spec, antenna, sessions)
+
+
+def jammer_config(scn: scn_mod.Scenario) -> JammerConfig | None:
+    """The scenario's jammer, or None when it has none."""
+    if not scn.jammer.enabled:
+        return None
+    j = scn.jammer
+    return JammerConfig(profile_t_s=tuple(j.profile_t_s), profile_js_db=tuple(j.profile_js_db),
+                        antijam_gain_db=j.antijam_gain_db)
+
+
+@dataclass(frozen=True)
+class MainSensors:
+    """What the main algorithm's receivers record over the flight: the GNSS observations,
+    the radar altimeter's samples (None when the scenario has none), and the installation's
+    facts the estimators may know (the GNSS antenna's lever arm from the IMU, body axes, m;
+    the receiver's elevation mask, rad; the terrain, here flat at a surveyed height)."""
+
+    gnss: GnssObservations
+    altimeter: tuple | None
+    lever_gnss_b: np.ndarray
+    mask_rad: float
+    terrain: FlatTerrain
+
+
+def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_deg: float | None = None,
+                          jammer: JammerConfig | None = None, altimeter: bool | None = None) -> MainSensors:
+    """The GNSS receiver on the antenna's true path and the radar altimeter over the terrain,
+    for Monte Carlo run ``run``. ``mask_deg`` overrides the receiver's elevation mask,
+    ``jammer`` the scenario's jammer, ``altimeter`` whether the altimeter is simulated
+    (default: the scenario's ``altimeter.enabled``)."""
+    g = scn.gnss
+    terrain = FlatTerrain(scn.altimeter.terrain_height_m)
+    lever_gnss_b = np.array(g.antenna_lever_m) - np.array(scn.geometry.imu_lever_m)
+    ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_gnss_b)
+    constellation = default_broadcast() if g.constellation == "broadcast" else NominalConstellation()
+    mask = (g.mask_deg if mask_deg is None else mask_deg) * DEG
+    rcfg = gnss_sim.GnssReceiverConfig(rate_hz=g.rate_hz, elevation_mask_rad=mask, dual_frequency=g.dual_frequency,
+                                       oscillator=oscillator_preset(g.oscillator))
+    jam = jammer if jammer is not None else jammer_config(scn)
+    obs = gnss_sim.simulate_gnss(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s), constellation, rcfg,
+                                 rng(scn.seed, run, Stream.GNSS), jam)
+    del ant_pos_e, ant_vel_e  # 17 MiB each per flight hour
+    alt = None
+    if scn.altimeter.enabled if altimeter is None else altimeter:
+        a = scn.altimeter
+        acfg = alt_sim.AltimeterConfig(rate_hz=a.rate_hz, bias_m=a.bias_m, k_h=a.height_error_ppm * 1e-6,
+                                       k_v=a.speed_error_s, noise_m=a.noise_m)
+        alt = alt_sim.simulate_altimeter(truth.pos_e, truth.vel_e, truth.t, acfg, rng(scn.seed, run, Stream.ALTIMETER),
+                                         terrain)
+    return MainSensors(obs, alt, lever_gnss_b, mask, terrain)
+
+
+def initial_state(scn: scn_mod.Scenario, truth, run: int = 0):
+    """The external system's initial position, velocity and attitude at the flight's start
+    (docs/model.md, the main filter's initialisation): the truth plus errors drawn with the
+    scenario's ``main_filter`` sigmas. Returns ``(pos_e, vel_e, C_e_b, P0)`` with ``P0`` the
+    9 x 9 covariance (position m^2, velocity (m/s)^2, attitude rad^2) those sigmas state."""
+    m = scn.main_filter
+    r = rng(scn.seed, run, Stream.INITIAL_STATE)
+    C_e_n0 = earth.C_n_e(truth.lat[0], truth.lon[0]).T
+    dpos_e = C_e_n0 @ r.normal(0.0, m.initial_position_sigma_m, 3)
+    dvel_e = C_e_n0 @ r.normal(0.0, m.initial_velocity_sigma_mps, 3)
+    phi_e = C_e_n0 @ r.normal(0.0, m.alignment_sigma_deg * DEG, 3)
+    C_e_b0 = traj_sim.trajectory_at(truth, 0).C_e_b
+    P0 = np.diag(np.r_[np.full(3, m.initial_position_sigma_m**2), np.full(3, m.initial_velocity_sigma_mps**2),
+                       np.full(3, (m.alignment_sigma_deg * DEG) ** 2)])
+    return truth.pos_e[0] + dpos_e, truth.vel_e[0] + dvel_e, rotvec_to_dcm(-phi_e) @ C_e_b0, P0
