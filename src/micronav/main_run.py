@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from micronav import scenario as scn_mod
+from micronav import scenario as scn_mod, world
 from micronav.core import earth
-from micronav.core.rotations import rotvec_to_dcm, small_angle_error
+from micronav.core.rotations import small_angle_error
 from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import DEG
 from micronav.estimation import strapdown
@@ -28,13 +28,7 @@ from micronav.estimation.main_filter import (
     micronav_handover,
     run_main_filter,
 )
-from micronav.gnss.constellation import NominalConstellation, default_broadcast
-from micronav.simulation import altimeter as alt_sim
-from micronav.simulation import gnss_receiver as gnss_sim
 from micronav.simulation import trajectory as traj_sim
-from micronav.simulation.gnss_errors import oscillator_preset
-from micronav.simulation.jamming import JammerConfig
-from micronav.simulation.terrain import FlatTerrain
 
 
 @dataclass(frozen=True)
@@ -56,10 +50,6 @@ class MainRun:
     err_att_n: np.ndarray
     gnss_mode: np.ndarray | None = None
     truth_samples: object | None = None
-
-
-def _rng(seed: int, *key: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 def _release_freed_memory() -> None:
@@ -85,41 +75,13 @@ def _attitude_at(truth, k) -> np.ndarray:
 
 def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec, sessions, run: int = 0) -> MainRun:
     g = scn.gnss
-    lever_imu = np.array(scn.geometry.imu_lever_m)
-    terrain = FlatTerrain(scn.altimeter.terrain_height_m)
-    # --- truth side: sensors
-    lever_gnss_b = np.array(g.antenna_lever_m) - lever_imu
-    ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_gnss_b)
-    constellation = default_broadcast() if g.constellation == "broadcast" else NominalConstellation()
-    rcfg = gnss_sim.GnssReceiverConfig(rate_hz=g.rate_hz, elevation_mask_rad=g.mask_deg * DEG,
-                                       dual_frequency=g.dual_frequency, oscillator=oscillator_preset(g.oscillator))
-    jam = None
-    if scn.jammer.enabled:
-        jam = JammerConfig(profile_t_s=tuple(scn.jammer.profile_t_s), profile_js_db=tuple(scn.jammer.profile_js_db),
-                           antijam_gain_db=scn.jammer.antijam_gain_db)
-    obs = gnss_sim.simulate_gnss(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s), constellation, rcfg,
-                                 _rng(scn.seed, run, 10), jam)
-    del ant_pos_e, ant_vel_e  # 17 MiB each per flight hour, not needed by the filter
+    # --- truth side: sensors and the external system's initial state (micronav.world)
+    sensors = world.simulate_main_sensors(scn, truth, run)
+    obs, alt, lever_gnss_b = sensors.gnss, sensors.altimeter, sensors.lever_gnss_b
     _release_freed_memory()
-    alt = None
-    if scn.altimeter.enabled:
-        a = scn.altimeter
-        acfg = alt_sim.AltimeterConfig(rate_hz=a.rate_hz, bias_m=a.bias_m, k_h=a.height_error_ppm * 1e-6,
-                                       k_v=a.speed_error_s, noise_m=a.noise_m)
-        alt = alt_sim.simulate_altimeter(truth.pos_e, truth.vel_e, truth.t, acfg, _rng(scn.seed, run, 11), terrain)
-    # --- initial conditions from an external system (spec 8.1, 8.5)
     m = scn.main_filter
-    rng0 = _rng(scn.seed, run, 12)
-    C_e_n0 = earth.C_n_e(truth.lat[0], truth.lon[0]).T
-    dpos_e = C_e_n0 @ rng0.normal(0.0, m.initial_position_sigma_m, 3)
-    dvel_e = C_e_n0 @ rng0.normal(0.0, m.initial_velocity_sigma_mps, 3)
-    phi_e = C_e_n0 @ rng0.normal(0.0, m.alignment_sigma_deg * DEG, 3)
-    C_e_b0 = traj_sim.trajectory_at(truth, 0).C_e_b
-    nav0 = strapdown.NavState(truth.pos_e[0] + dpos_e, truth.vel_e[0] + dvel_e, rotvec_to_dcm(-phi_e) @ C_e_b0)
-    P0 = np.zeros((9, 9))
-    P0[0:3, 0:3] = np.eye(3) * m.initial_position_sigma_m**2
-    P0[3:6, 3:6] = np.eye(3) * m.initial_velocity_sigma_mps**2
-    P0[6:9, 6:9] = np.eye(3) * (m.alignment_sigma_deg * DEG) ** 2
+    pos0_e, vel0_e, C_e_b0, P0 = world.initial_state(scn, truth, run)
+    nav0 = strapdown.NavState(pos0_e, vel0_e, C_e_b0)
     # --- estimation side
     cfg = MainFilterConfig.from_imu_spec(
         spec, lever_gnss_b=tuple(lever_gnss_b), pr_floor_m=m.pr_floor_m, prr_floor_mps=m.prr_floor_mps,
