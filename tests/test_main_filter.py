@@ -522,6 +522,9 @@ from micronav.estimation import propagation as PG  # noqa: E402
 from micronav.estimation.integrity import epoch_test  # noqa: E402
 from micronav.estimation.measurements.pseudorange import pseudorange_rows  # noqa: E402
 from micronav.estimation.measurements.pseudorange_rate import pseudorange_rate_rows  # noqa: E402
+from micronav.estimation.measurements.base import kernel_columns  # noqa: E402
+from reference import estimation as ref  # noqa: E402
+from _tolerance import EPS  # noqa: E402
 from micronav.estimation.integrity import FdeConfig, epoch_consistency  # noqa: E402
 
 
@@ -609,31 +612,74 @@ def test_prediction_input_kernels_match_the_numpy_reference():
 
 
 @pytest.mark.parametrize("mean_rate", [True, False])
-def test_measurement_row_kernels_match_the_models(jac_setup, mean_rate):
+def test_measurement_row_kernels_match_the_numpy_oracle(jac_setup, mean_rate):
+    """The models' compiled rows (each model wraps its kernel) against the numpy oracle of
+    tests/reference, and the wrappers with the filter's wider H (range-bias columns zero)."""
     ctx, obs = jac_setup
-    cols = np.array([L.pos.start, L.vel.start, L.att.start, L.bg.start, L.clock_bias.start, L.clock_drift.start,
-                     L.clock_bias_prev.start], dtype=np.int64)
+    cols = kernel_columns(L)
     absent = _with_nan(obs, 0, 2)
     for o in (obs, absent):
         pm = PseudorangeModel(L, LEVER_GNSS * 5.0, 1.0, True, 10 * DEG, noise_inflation=2.0)
         b = pm.linearize_epoch(ctx, o, 0)
+        y0, H0, R0, ch0 = ref.pseudorange_rows(pm, ctx, o, 0)
+        np.testing.assert_array_equal(b.channel, ch0)
+        # physical units: ranges of 2e7 m have an ulp of 4e-9 m; 1e-7 m is ~25 ulps, 7 orders
+        # below the metre-level noise. H entries are unit vectors and lever-arm terms of order
+        # 1-10: 1e-12 is ~4500 ulps, and a wrong or missing term shows as >= 1e-6 (the
+        # finite-difference tests above)
+        np.testing.assert_allclose(b.y, y0, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(b.H, H0, rtol=0, atol=1e-12 * np.abs(H0).max())
+        np.testing.assert_allclose(b.R, R0, rtol=4 * EPS)  # a product and a sum: a few ulps
         y, H, R, ch = pseudorange_rows(ctx, o, 0, LEVER_GNSS * 5.0, 1.0, True, 10 * DEG, cols, L.n + 4, 2.0)
         np.testing.assert_array_equal(ch, b.channel)
-        np.testing.assert_allclose(y, b.y, rtol=1e-12, atol=1e-7)
-        np.testing.assert_allclose(H[:, : L.n], b.H, rtol=1e-12, atol=1e-14)
+        np.testing.assert_array_equal(H[:, : L.n], b.H)  # the same kernel: the same numbers
         assert not np.any(H[:, L.n:])
-        np.testing.assert_allclose(R, b.R, rtol=1e-14)
         rm = PseudorangeRateModel(L, LEVER_GNSS * 5.0, 0.05, True, 10 * DEG, mean_rate)
         b = rm.linearize_epoch(ctx, o, 0)
-        y, H, R, ch = pseudorange_rate_rows(ctx, o, 0, LEVER_GNSS * 5.0, 0.05, True, 10 * DEG, mean_rate, cols, L.n)
-        np.testing.assert_array_equal(ch, b.channel)
+        y0, H0, R0, ch0 = ref.pseudorange_rate_rows(rm, ctx, o, 0)
+        np.testing.assert_array_equal(b.channel, ch0)
         # physical units: the mean rate takes the 3e4 m clock term over the 0.1 s interval, whose
         # ulp is 4e-11 m/s; 1e-8 m/s is ~250 such ulps and 6 orders below the 0.05 m/s noise.
-        # H rows are unit vectors and lever-arm terms of order 1: 1e-12 is ~4500 ulps, and a
-        # wrong or missing term shows as >= 1e-6 (the finite-difference test above)
-        np.testing.assert_allclose(y, b.y, rtol=0, atol=1e-8)
-        np.testing.assert_allclose(H, b.H, rtol=0, atol=1e-12 * np.abs(b.H).max())
-        np.testing.assert_allclose(R, b.R, rtol=1e-14)
+        np.testing.assert_allclose(b.y, y0, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(b.H, H0, rtol=0, atol=1e-12 * np.abs(H0).max())
+        np.testing.assert_allclose(b.R, R0, rtol=4 * EPS)
+        y, H, R, ch = pseudorange_rate_rows(ctx, o, 0, LEVER_GNSS * 5.0, 0.05, True, 10 * DEG, mean_rate, cols, L.n)
+        np.testing.assert_array_equal(H, b.H)
+    # one channel through the one-measurement contract of measurements.base
+    one = pm.linearize(ChannelContext(ctx, obs, 0, 3))
+    np.testing.assert_array_equal(one.H, pm.linearize_epoch(ctx, obs, 0).H[3])
+
+
+def test_altimeter_and_radar_rows_match_the_numpy_oracle(jac_setup):
+    from micronav.core.types import RadarLosObservation
+    from micronav.estimation.measurements.radar_los import RadarLosContext, RadarLosVelocity
+
+    ctx, _ = jac_setup
+    rng = np.random.default_rng(11)
+    for terrain in (lambda lat, lon: 120.0, lambda lat, lon: 300.0 + 1e3 * lat - 2e3 * lon):
+        am = AltimeterModel(L, terrain, LEVER_ALT * 3.0, 0.5)
+        lin = am.linearize(AltimeterContext(ctx, 4700.0, 0.3))
+        y0, H0, R0 = ref.altimeter_row(am, ctx, 4700.0, 0.3)
+        # the kernel's geodetic height (core.earth's iteration, compiled) and the numpy one
+        # agree to 1e-9 m (test_small_kernels_match_their_twins); the row's other terms are
+        # a few flops: 1e-8 m and ~100 ulps of the unit vector are the bounds
+        assert lin.y == pytest.approx(y0, abs=1e-8)
+        np.testing.assert_allclose(lin.H, H0, rtol=0, atol=1e-14)
+        assert lin.R == pytest.approx(R0, rel=4 * EPS)
+        assert am.linearize(AltimeterContext(ctx, np.nan, 0.3)) is None
+    u_b = rng.standard_normal(3)
+    u_b /= np.linalg.norm(u_b)
+    for coupling in (True, False):
+        rm = RadarLosVelocity(RadarLosObservation(0.0, u_b, 0.7, 1e-3), coupling, layout=MICRONAV15)
+        rc = RadarLosContext(ctx.vel_e, ctx.C_e_b, np.array([0.01, -0.02, 0.005]), np.array([2.0, -0.8, 0.4]),
+                             np.array([0.0, 0.0, 0.03]))
+        lin = rm.linearize(rc)
+        y0, H0, R0 = ref.radar_los_row(rm, rc)
+        # velocities of ~160 m/s (ulp 3e-14 m/s): 1e-12 m/s is ~40 ulps of the sums
+        assert lin.y == pytest.approx(y0, abs=1e-12)
+        np.testing.assert_allclose(lin.H, H0, rtol=0, atol=1e-12)
+        assert lin.R == R0
+        assert coupling or not np.any(lin.H[MICRONAV15.att])
 
 
 def test_small_kernels_match_their_twins():

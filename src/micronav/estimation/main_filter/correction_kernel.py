@@ -9,9 +9,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from micronav.estimation import measurements
 from micronav.estimation.kalman_update import ALARMED, _epoch_kernel
-from micronav.estimation.measurements.pseudorange import _pr_rows_kernel
-from micronav.estimation.measurements.pseudorange_rate import _prr_rows_kernel
+
+#: the row kernels of the main filter's registered models (:data:`~.measurements.REGISTRY`)
+_pr_rows_kernel = measurements.kernel("pseudorange")
+_prr_rows_kernel = measurements.kernel("pseudorange_rate")
+_alt_row_kernel = measurements.kernel("altimeter")
 
 
 #: entries of the ``info`` output of :func:`_correct_kernel`
@@ -29,7 +33,7 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
                     info):
     S = prn.shape[0]
     n = P.shape[0]
-    icb, icd, icp, ialt = cols[4], cols[5], cols[6], cols[7]
+    icb, icp = cols[4], cols[6]
     for c in range(S):
         flag_ch[c] = -9
         z_ch[c] = np.nan
@@ -116,18 +120,9 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
     ya = np.empty(ma)
     Ha = np.zeros((ma, n0))
     Ra = np.empty(ma)
-    ip, ia = cols[0], cols[2]
     for a in range(ma):
-        cl = np.cos(alt_lat[a])
-        u0, u1, u2 = cl * np.cos(alt_lon[a]), cl * np.sin(alt_lon[a]), np.sin(alt_lat[a])
-        l0, l1, l2 = alt_lever_e[0], alt_lever_e[1], alt_lever_e[2]
-        Ha[a, ip], Ha[a, ip + 1], Ha[a, ip + 2] = u0, u1, u2
-        Ha[a, ia] = u1 * l2 - u2 * l1
-        Ha[a, ia + 1] = u2 * l0 - u0 * l2
-        Ha[a, ia + 2] = u0 * l1 - u1 * l0
-        Ha[a, ialt] = 1.0
-        ya[a] = alt_hgeo[a] - alt_terrain[a] + sc[3] - alt_meas[a]
-        Ra[a] = alt_sigma[a] * alt_sigma[a] + alt_floor * alt_floor
+        ya[a], Ra[a] = _alt_row_kernel(alt_lat[a], alt_lon[a], alt_hgeo[a], alt_terrain[a], alt_lever_e, sc[3],
+                                       alt_meas[a], alt_sigma[a], alt_floor, cols, Ha[a])
     flag = np.empty(m, dtype=np.int8)
     z = np.empty(m)
     bz = np.empty(m)

@@ -40,6 +40,7 @@ from micronav.estimation.main_filter.state import (
 )
 from micronav.estimation.measurements import pseudorange as pr_meas
 from micronav.estimation.measurements import pseudorange_rate as prr_meas
+from micronav.estimation.measurements.base import kernel_columns
 from micronav.estimation.measurements.altimeter import AltimeterContext, AltimeterModel
 from micronav.estimation.measurements.pseudorange import PseudorangeModel
 from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
@@ -171,9 +172,7 @@ class MainFilter(RangeBiasSlots):
         self._epoch_bias = None  # (channels, slots) of the last epoch's pseudoranges
         self._epoch_z = None  # (z, bias z) per channel of the last epoch
         self._lever_gnss = np.asarray(config.lever_gnss_b, dtype=float)
-        self._cols = np.array([L.pos.start, L.vel.start, L.att.start, L.bg.start, L.clock_bias.start,
-                               L.clock_drift.start, L.clock_bias_prev.start, L.alt_bias.start, L.ba.start],
-                              dtype=np.int64)
+        self._cols = kernel_columns(L)  # the row kernels' columns (measurements.base)
         self._lever_alt = np.asarray(config.lever_alt_b, dtype=float)
         self._slot_ch_cache = None  # (prn row, slot per channel) of the last epoch
         self._empty_pr = (np.zeros(0), np.zeros((0, self.n)), np.zeros(0), np.zeros(0, dtype=np.int64),

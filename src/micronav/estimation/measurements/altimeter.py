@@ -19,16 +19,16 @@ Gauss-Markov bias state; the reported sigma is inflated by a floor.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from micronav.estimation._geo_kernels import ecef_to_geodetic
 from micronav.estimation.layout import StateLayout
-from micronav.estimation.measurements.base import Linearized
+from micronav.estimation.measurements.base import Linearized, kernel_columns, require_columns
 
 
 class AltimeterContext(NamedTuple):
@@ -77,15 +77,38 @@ class AltimeterModel:
         return self._geometry(nav)[0]
 
     def linearize(self, context: AltimeterContext) -> Linearized | None:
+        """The row of one sample (:func:`row_kernel`), or None for a NaN sample."""
         if not (np.isfinite(context.height_m) and np.isfinite(context.sigma_m)):
             return None
         L = self.layout
-        pred, lever_e, lat, lon = self._geometry(context.nav)
-        cl = math.cos(lat)
-        u0, u1, u2 = cl * math.cos(lon), cl * math.sin(lon), math.sin(lat)
-        a0, a1, a2 = (float(v) for v in lever_e)
+        cols = kernel_columns(L)
+        require_columns(cols, ("pos", "att", "alt_bias"), self.name)
+        nav = context.nav
+        lever_e = nav.C_e_b @ self.lever_b
+        lat, lon, h = ecef_to_geodetic(nav.pos_e + lever_e)
         H = np.zeros(L.n)
-        H[L.pos] = (u0, u1, u2)
-        H[L.att] = (u1 * a2 - u2 * a1, u2 * a0 - u0 * a2, u0 * a1 - u1 * a0)  # up x (C l)
-        H[L.alt_bias] = 1.0
-        return Linearized(self.name, pred - float(context.height_m), H, float(context.sigma_m) ** 2 + self.floor_m**2)
+        y, R = row_kernel(lat, lon, h, float(self.terrain(lat, lon)), np.asarray(lever_e, dtype=float),
+                          float(nav.alt_bias_m), float(context.height_m), float(context.sigma_m), float(self.floor_m),
+                          cols, H)
+        return Linearized(self.name, y, H, R)
+
+
+@njit(cache=True)
+def row_kernel(lat, lon, h_geo, terrain_m, lever_e, alt_bias_m, height_m, sigma_m, floor_m, cols, h_row):
+    """The row of one altimeter sample (module docstring): writes the non-zero entries of
+    ``h_row`` (the rest must be zero) and returns ``(y, R)``. ``lat``, ``lon``, ``h_geo``
+    the geodetic position of the antenna ``r_hat + C_hat l`` (rad, m), ``terrain_m`` the
+    terrain height there, ``lever_e`` = ``C_hat l`` (m), ``alt_bias_m`` the bias estimate,
+    ``height_m``, ``sigma_m`` the sample; ``cols`` of :func:`~.base.kernel_columns`."""
+    cl = np.cos(lat)
+    u0, u1, u2 = cl * np.cos(lon), cl * np.sin(lon), np.sin(lat)
+    l0, l1, l2 = lever_e[0], lever_e[1], lever_e[2]
+    ip, ia, ialt = cols[0], cols[2], cols[7]
+    h_row[ip], h_row[ip + 1], h_row[ip + 2] = u0, u1, u2
+    h_row[ia] = u1 * l2 - u2 * l1  # up x (C l)
+    h_row[ia + 1] = u2 * l0 - u0 * l2
+    h_row[ia + 2] = u0 * l1 - u1 * l0
+    h_row[ialt] = 1.0
+    y = h_geo - terrain_m + alt_bias_m - height_m
+    R = sigma_m * sigma_m + floor_m * floor_m
+    return y, R

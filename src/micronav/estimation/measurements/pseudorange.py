@@ -37,7 +37,7 @@ from numba import njit
 from micronav.core.types import GnssObservations
 from micronav.core.units import C_LIGHT, DEG
 from micronav.estimation.layout import StateLayout
-from micronav.estimation.measurements.base import Linearized
+from micronav.estimation.measurements.base import Linearized, kernel_columns, require_columns
 
 #: elevation below which the 1/sin(el) scaling of the floors stops growing (factor 5.8)
 MIN_SCALING_ELEVATION = 10.0 * DEG
@@ -135,20 +135,18 @@ class PseudorangeModel:
                 + obs.iono_m[k, channels] + obs.tropo_m[k, channels])
 
     def linearize_epoch(self, nav, obs: GnssObservations, k: int, channels=None) -> LinearizedBatch | None:
-        """All usable pseudoranges of epoch ``k`` (or of the given ``channels``), or None."""
-        ch = np.flatnonzero(self.usable(obs, k)) if channels is None else np.asarray(channels, dtype=int)
+        """All usable pseudoranges of epoch ``k`` (or those of them on ``channels``), or None:
+        the rows of :func:`rows_kernel` with the layout's columns."""
+        cols = kernel_columns(self.layout)
+        require_columns(cols, ("pos", "att", "clock_bias"), self.name)
+        y, H, R, ch = pseudorange_rows(nav, obs, k, self.lever_b, self.floor_m, self.elevation_scaling,
+                                       self.elevation_mask_rad, cols, self.layout.n, self.noise_inflation)
+        if channels is not None:
+            keep = np.isin(ch, np.asarray(channels, dtype=int))
+            y, H, R, ch = y[keep], H[keep], R[keep], ch[keep]
         if ch.size == 0:
             return None
-        L = self.layout
-        _, lever_e, rho, u = line_of_sight(nav, self.lever_b, obs.sat_pos_e[k, ch])
-        h = rho + nav.clock_bias_m - C_LIGHT * obs.sat_clk_s[k, ch] + obs.iono_m[k, ch] + obs.tropo_m[k, ch]
-        H = np.zeros((ch.size, L.n))
-        H[:, L.pos] = u
-        H[:, L.att] = cross_rows(u, lever_e)
-        H[:, L.clock_bias] = 1.0
-        floor = self.floor_m * floor_scale(obs.elevation[k, ch], self.elevation_scaling)
-        R = self.noise_inflation * obs.sigma_pr_m[k, ch] ** 2 + floor**2
-        return LinearizedBatch(self.name, h - obs.pseudorange_m[k, ch], H, R, ch)
+        return LinearizedBatch(self.name, y, H, R, ch)
 
     def linearize(self, context: ChannelContext) -> Linearized | None:
         """The one-measurement contract of :mod:`.base` for one channel."""
@@ -166,8 +164,14 @@ def _floor_scale(el, enabled):
 
 
 @njit(cache=True)
-def _pr_rows_kernel(pos, C, clk, lever, prn, sat_pos, sat_clk, iono, tropo, el, pr, sig, floor, scaling, mask,
-                    cols, c_light, infl, ch_out, y, H, R):
+def rows_kernel(pos, C, clk, lever, prn, sat_pos, sat_clk, iono, tropo, el, pr, sig, floor, scaling, mask, cols,
+                c_light, infl, ch_out, y, H, R):
+    """The rows of the usable channels of one epoch (module docstring): writes ``y``, ``H``
+    (all of each row's columns), ``R`` and the channel ``ch_out`` of rows 0..m-1 and returns
+    m. ``pos``, ``C``, ``clk`` the nav context at the measurement time, ``lever`` the antenna
+    lever (body, m), the per-channel arrays one epoch of
+    :class:`~micronav.core.types.GnssObservations`; ``cols`` of
+    :func:`~.base.kernel_columns`; ``infl`` multiplies the receiver's variance."""
     S = prn.shape[0]
     le0 = C[0, 0] * lever[0] + C[0, 1] * lever[1] + C[0, 2] * lever[2]
     le1 = C[1, 0] * lever[0] + C[1, 1] * lever[1] + C[1, 2] * lever[2]
@@ -203,22 +207,20 @@ def _pr_rows_kernel(pos, C, clk, lever, prn, sat_pos, sat_clk, iono, tropo, el, 
     return m
 
 
-
 def pseudorange_rows(nav, obs, k, lever_b, floor_m, elevation_scaling, elevation_mask_rad, cols, n_cols,
                      noise_inflation=1.0):
     """The usable pseudoranges of epoch ``k`` as rows ``(y, H, R, channel)`` with ``n_cols``
-    columns (numba twin of
-    :meth:`~micronav.estimation.measurements.pseudorange.PseudorangeModel.linearize_epoch`);
-    ``cols`` the indices of pos, vel, att, bg, clock_bias, clock_drift, clock_bias_prev;
+    columns (the wrapper of :func:`rows_kernel`); ``cols`` of :func:`~.base.kernel_columns`;
     ``noise_inflation`` multiplies the receiver's variance."""
     S = obs.prn.shape[1]
     y, R = np.empty(S), np.empty(S)
     H = np.empty((S, n_cols))
     ch = np.empty(S, dtype=np.int64)
-    m = _pr_rows_kernel(np.asarray(nav.pos_e, dtype=float), np.ascontiguousarray(nav.C_e_b, dtype=float),
-                        float(nav.clock_bias_m), np.asarray(lever_b, dtype=float), obs.prn[k], obs.sat_pos_e[k],
-                        obs.sat_clk_s[k], obs.iono_m[k], obs.tropo_m[k], obs.elevation[k], obs.pseudorange_m[k],
-                        obs.sigma_pr_m[k], float(floor_m), bool(elevation_scaling), float(elevation_mask_rad),
-                        cols, C_LIGHT, float(noise_inflation), ch, y, H, R)
+    m = rows_kernel(np.asarray(nav.pos_e, dtype=float), np.ascontiguousarray(nav.C_e_b, dtype=float),
+                    float(nav.clock_bias_m), np.asarray(lever_b, dtype=float), obs.prn[k].astype(np.int64, copy=False),
+                    obs.sat_pos_e[k], obs.sat_clk_s[k], obs.iono_m[k], obs.tropo_m[k], obs.elevation[k],
+                    obs.pseudorange_m[k], obs.sigma_pr_m[k], float(floor_m), bool(elevation_scaling),
+                    float(elevation_mask_rad), np.asarray(cols, dtype=np.int64), C_LIGHT, float(noise_inflation), ch,
+                    y, H, R)
     return y[:m], H[:m], R[:m], ch[:m]
 

@@ -45,13 +45,12 @@ from micronav.core import earth
 from micronav.core.types import GnssObservations
 from micronav.core.units import C_LIGHT
 from micronav.estimation.layout import StateLayout
-from micronav.estimation.measurements.base import Linearized
+from micronav.estimation.measurements.base import Linearized, kernel_columns, require_columns
 from micronav.estimation.measurements.pseudorange import (
     ChannelContext,
     LinearizedBatch,
     _floor_scale,
     cross_rows,
-    floor_scale,
     line_of_sight,
 )
 
@@ -101,29 +100,20 @@ class PseudorangeRateModel:
         return self._geometry(nav, obs, k, np.asarray(channels, dtype=int))[0]
 
     def linearize_epoch(self, nav, obs: GnssObservations, k: int, channels=None) -> LinearizedBatch | None:
-        """All usable pseudorange rates of epoch ``k`` (or of the given ``channels``), or None."""
-        if self.clock_mean_rate and nav.rate_interval_s is None:
-            return None
-        ch = np.flatnonzero(self.usable(obs, k)) if channels is None else np.asarray(channels, dtype=int)
+        """All usable pseudorange rates of epoch ``k`` (or those of them on ``channels``), or
+        None: the rows of :func:`rows_kernel` with the layout's columns."""
+        cols = kernel_columns(self.layout)
+        need = ("pos", "vel", "att", "bg") + (("clock_bias", "clock_bias_prev") if self.clock_mean_rate
+                                             else ("clock_drift",))
+        require_columns(cols, need, self.name)
+        y, H, R, ch = pseudorange_rate_rows(nav, obs, k, self.lever_b, self.floor_mps, self.elevation_scaling,
+                                            self.elevation_mask_rad, self.clock_mean_rate, cols, self.layout.n)
+        if channels is not None:
+            keep = np.isin(ch, np.asarray(channels, dtype=int))
+            y, H, R, ch = y[keep], H[keep], R[keep], ch[keep]
         if ch.size == 0:
             return None
-        L = self.layout
-        h, lever_e, w_e, rho, u, v_rel, rate = self._geometry(nav, obs, k, ch)
-        g = (v_rel - u * rate[:, None]) / rho[:, None]
-        H = np.zeros((ch.size, L.n))
-        H[:, L.pos] = g
-        H[:, L.vel] = u
-        # a x (U x u) = -(U x u) x a = (u x U) x a
-        H[:, L.att] = cross_rows(g, lever_e) + cross_rows(u, w_e) - cross_rows(cross_rows(u, earth.OMEGA_IE_E), lever_e)
-        H[:, L.bg] = cross_rows(u @ nav.C_e_b, self.lever_b)
-        if self.clock_mean_rate:
-            H[:, L.clock_bias] = 1.0 / nav.rate_interval_s
-            H[:, L.clock_bias_prev] = -1.0 / nav.rate_interval_s
-        else:
-            H[:, L.clock_drift] = 1.0
-        floor = self.floor_mps * floor_scale(obs.elevation[k, ch], self.elevation_scaling)
-        R = obs.sigma_prr_mps[k, ch] ** 2 + floor**2
-        return LinearizedBatch(self.name, h - obs.pseudorange_rate_mps[k, ch], H, R, ch)
+        return LinearizedBatch(self.name, y, H, R, ch)
 
     def linearize(self, context: ChannelContext) -> Linearized | None:
         """The one-measurement contract of :mod:`.base` for one channel."""
@@ -135,8 +125,14 @@ class PseudorangeRateModel:
 
 # ---------------------------------------------------------------------------------- compiled rows
 @njit(cache=True)
-def _prr_rows_kernel(pos, vel, C, omega, clk, clk_prev, interval, drift, mean_rate, lever, omega_e, prn, sat_pos,
-                     sat_vel, sat_drift, el, prr, sig, floor, scaling, mask, cols, c_light, ch_out, y, H, R):
+def rows_kernel(pos, vel, C, omega, clk, clk_prev, interval, drift, mean_rate, lever, omega_e, prn, sat_pos, sat_vel,
+                sat_drift, el, prr, sig, floor, scaling, mask, cols, c_light, ch_out, y, H, R):
+    """The rows of the usable channels of one epoch (module docstring): writes ``y``, ``H``,
+    ``R`` and the channel ``ch_out`` of rows 0..m-1 and returns m. The nav context at the
+    measurement time: ``pos``, ``vel``, ``C``, ``omega`` (compensated gyro rate, body),
+    ``clk``, ``clk_prev`` (clock bias now and at the previous epoch, m), ``interval`` (D, s),
+    ``drift`` (m/s); ``mean_rate`` selects the clock term; ``omega_e`` the Earth rate;
+    ``cols`` of :func:`~.base.kernel_columns`."""
     S = prn.shape[0]
     le = np.empty(3)
     for i in range(3):
@@ -209,9 +205,8 @@ def _prr_rows_kernel(pos, vel, C, omega, clk, clk_prev, interval, drift, mean_ra
 
 def pseudorange_rate_rows(nav, obs, k, lever_b, floor_mps, elevation_scaling, elevation_mask_rad, mean_rate, cols,
                           n_cols):
-    """The usable pseudorange rates of epoch ``k`` as rows ``(y, H, R, channel)`` (numba
-    twin of :meth:`~micronav.estimation.measurements.pseudorange_rate.PseudorangeRateModel.
-    linearize_epoch`); empty when the mean clock rate has no interval."""
+    """The usable pseudorange rates of epoch ``k`` as rows ``(y, H, R, channel)`` (the
+    wrapper of :func:`rows_kernel`); empty when the mean clock rate has no interval."""
     S = obs.prn.shape[1]
     if mean_rate and nav.rate_interval_s is None:
         return np.empty(0), np.empty((0, n_cols)), np.empty(0), np.empty(0, dtype=np.int64)
@@ -219,12 +214,13 @@ def pseudorange_rate_rows(nav, obs, k, lever_b, floor_mps, elevation_scaling, el
     H = np.empty((S, n_cols))
     ch = np.empty(S, dtype=np.int64)
     interval = np.nan if nav.rate_interval_s is None else float(nav.rate_interval_s)
-    m = _prr_rows_kernel(np.asarray(nav.pos_e, dtype=float), np.asarray(nav.vel_e, dtype=float),
-                         np.ascontiguousarray(nav.C_e_b, dtype=float), np.asarray(nav.omega_ib_b, dtype=float),
-                         float(nav.clock_bias_m), float(nav.clock_bias_prev_m), interval, float(nav.clock_drift_mps),
-                         bool(mean_rate), np.asarray(lever_b, dtype=float), earth.OMEGA_IE_E, obs.prn[k],
-                         obs.sat_pos_e[k], obs.sat_vel_e[k], obs.sat_clk_drift[k], obs.elevation[k],
-                         obs.pseudorange_rate_mps[k], obs.sigma_prr_mps[k], float(floor_mps), bool(elevation_scaling),
-                         float(elevation_mask_rad), cols, C_LIGHT, ch, y, H, R)
+    m = rows_kernel(np.asarray(nav.pos_e, dtype=float), np.asarray(nav.vel_e, dtype=float),
+                    np.ascontiguousarray(nav.C_e_b, dtype=float), np.asarray(nav.omega_ib_b, dtype=float),
+                    float(nav.clock_bias_m), float(nav.clock_bias_prev_m), interval, float(nav.clock_drift_mps),
+                    bool(mean_rate), np.asarray(lever_b, dtype=float), earth.OMEGA_IE_E,
+                    obs.prn[k].astype(np.int64, copy=False), obs.sat_pos_e[k], obs.sat_vel_e[k], obs.sat_clk_drift[k],
+                    obs.elevation[k], obs.pseudorange_rate_mps[k], obs.sigma_prr_mps[k], float(floor_mps),
+                    bool(elevation_scaling), float(elevation_mask_rad), np.asarray(cols, dtype=np.int64), C_LIGHT, ch,
+                    y, H, R)
     return y[:m], H[:m], R[:m], ch[:m]
 
