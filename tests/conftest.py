@@ -1,0 +1,109 @@
+"""Suite-wide pytest hooks.
+
+Two things live here, both so that no test file has to know about them:
+
+1. Under ``CI=true`` a skip is a failure. A skipped test in CI means something the suite
+   needs is missing (a data file, chromium, an optional package), and a silent skip is how
+   real-data tests went unrun before the data moved into ``tests/data/``. The failure message
+   carries the skip reason. Expected failures (``xfail``) are not skips and are left alone.
+
+2. The quick tier: the tests listed in ``SLOW`` get the ``slow`` marker (declared in
+   pyproject.toml), so that ``make check`` (``pytest -m "not slow"``) runs the rest in under a
+   minute on a 2-core machine. ``make test`` still runs everything. The list was chosen from
+   ``pytest --durations=60`` on that machine (figures in the README's development section);
+   add a pattern here, not a decorator in the test file, when a test grows slow.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import os
+
+import pytest
+
+# pytester runs the hooks below on small inner suites (tests/test_conftest_hooks.py)
+pytest_plugins = ["pytester"]
+
+# Node-id patterns (fnmatch, matched against ``item.nodeid``, which is relative to the
+# repository root, e.g. "tests/test_x.py::test_y[param]"). A whole file: "tests/test_x.py::*".
+# Seconds are `pytest --durations` on the shared 2-core machine under load (call + the setup
+# of the module fixtures that only these tests use).
+SLOW: tuple[str, ...] = (
+    # campaigns through worker processes, a dask cluster, kill -9 and Ctrl-C (20-75 s each)
+    "tests/test_campaign.py::test_kill_9_then_resume_gives_the_same_campaign",
+    "tests/test_campaign.py::test_dask_cluster_matches_local",
+    "tests/test_campaign.py::test_ctrl_c_stops_cleanly_and_leaves_a_resumable_store",
+    "tests/test_campaign.py::test_sweep_runs_a_campaign_per_point",
+    "tests/test_campaign.py::test_workers_do_not_change_results",
+    # 10 h covariance (24 s); Monte Carlo with range-bias states (module fixture, 18 s)
+    "tests/test_filter_consistency.py::test_covariance_stays_symmetric_positive_definite_over_10_hours",
+    "tests/test_filter_consistency.py::test_nees_within_chi_square_bounds_with_range_bias_states*",
+    "tests/test_filter_consistency.py::test_nis_within_chi_square_bounds_per_measurement_type*",
+    "tests/test_filter_consistency.py::test_no_false_alarm_and_the_jamming_is_reported",
+    # the main filter's 24-run Monte Carlo (module fixture, 6 s)
+    "tests/test_main_filter.py::test_monte_carlo_*",
+    # reports from a campaign store and their rendering in chromium (store fixtures, 30 s)
+    "tests/test_report.py::test_campaign_report_is_self_contained",
+    "tests/test_report.py::test_campaign_report_renders_in_chromium",
+    "tests/test_report.py::test_sweep_report_renders_in_chromium",
+    "tests/test_report.py::test_report_cli",
+    # the whole 1 h main run, twice (module fixture, 10 s)
+    "tests/test_memory.py::test_main_run_without_its_observations_and_truth_gives_the_same_summary",
+    "tests/test_memory.py::test_attitude_at_some_samples_equals_the_whole_attitude",
+    # the fused main-filter loop against the Python loop, one fault case each (~1 s each);
+    # the clean case stays in the quick tier (QUICK below)
+    "tests/test_main_filter_fused.py::test_fused_loop_is_bit_identical_to_the_python_loop*",
+    # gravity gradient and geodetic kernels on a large grid (4.5 s)
+    "tests/test_kernels.py::test_gravity_gradient_and_geodetic_kernels_match_numpy",
+)
+
+# Exact node ids that stay in the quick tier although a SLOW pattern matches them: one
+# representative of a parametrised family.
+QUICK: tuple[str, ...] = (
+    "tests/test_main_filter_fused.py::test_fused_loop_is_bit_identical_to_the_python_loop[clean]",
+)
+
+
+def _in_ci() -> bool:
+    return os.environ.get("CI") == "true"
+
+
+def _skip_reason(report) -> str:
+    longrepr = report.longrepr
+    if isinstance(longrepr, tuple) and len(longrepr) == 3:
+        path, lineno, reason = longrepr
+        return f"{reason} ({path}:{lineno + 1 if isinstance(lineno, int) else lineno})"
+    return str(longrepr)
+
+
+def _fail_skip(report, what: str) -> None:
+    reason = _skip_reason(report)
+    report.outcome = "failed"
+    report.longrepr = f"{what} skipped under CI=true, which is a failure here: {reason}"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if _in_ci() and report.skipped and not hasattr(report, "wasxfail"):
+        _fail_skip(report, item.nodeid)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    outcome = yield
+    report = outcome.get_result()
+    if _in_ci() and report.skipped:
+        _fail_skip(report, collector.nodeid or str(collector.path))
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if is_slow(item.nodeid):
+            item.add_marker(pytest.mark.slow)
+
+
+def is_slow(nodeid: str) -> bool:
+    """Whether the test ``nodeid`` belongs to the slow tier (``SLOW`` minus ``QUICK``)."""
+    return nodeid not in QUICK and any(fnmatch.fnmatchcase(nodeid, pat) for pat in SLOW)
