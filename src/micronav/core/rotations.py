@@ -18,9 +18,16 @@ Quaternions are Hamilton, scalar first ``(q0, q1, q2, q3)``; ``q_a_b`` rotates b
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from micronav.core import _kernels as _ck
+
+
+def _rotation():
+    """scipy's ``Rotation`` class, imported on first use (deferred: scipy.spatial costs ~0.3 s
+    of import, and only the references and the quaternion conversions need it)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def skew(v):
@@ -118,7 +125,7 @@ def rotvec_to_dcm_reference(rotvec):
     """:func:`rotvec_to_dcm` by scipy's ``Rotation`` (the reference of the kernel)."""
     rotvec = np.asarray(rotvec, dtype=float)
     shape = rotvec.shape[:-1]
-    return Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(shape + (3, 3))
+    return _rotation().from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(shape + (3, 3))
 
 
 def dcm_to_rotvec(C, exact_svd: bool = False):
@@ -148,14 +155,14 @@ def dcm_to_rotvec_reference(C):
     """:func:`dcm_to_rotvec` by scipy's ``Rotation`` (the reference of the kernel)."""
     C = np.asarray(C, dtype=float)
     shape = C.shape[:-2]
-    return Rotation.from_matrix(C.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
+    return _rotation().from_matrix(C.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
 
 
 def dcm_to_quat(C_a_b):
     """Scalar-first Hamilton quaternion q_a_b of the DCM C_a_b."""
     C = np.asarray(C_a_b, dtype=float)
     shape = C.shape[:-2]
-    q = Rotation.from_matrix(C.reshape(-1, 3, 3)).as_quat(scalar_first=True)
+    q = _rotation().from_matrix(C.reshape(-1, 3, 3)).as_quat(scalar_first=True)
     q = q * np.where(q[:, :1] < 0.0, -1.0, 1.0)  # canonical sign: q0 >= 0
     return q.reshape(shape + (4,))
 
@@ -164,7 +171,7 @@ def quat_to_dcm(q_a_b):
     """DCM C_a_b of a scalar-first Hamilton quaternion q_a_b (normalised first)."""
     q = np.asarray(q_a_b, dtype=float)
     shape = q.shape[:-1]
-    return Rotation.from_quat(q.reshape(-1, 4), scalar_first=True).as_matrix().reshape(shape + (3, 3))
+    return _rotation().from_quat(q.reshape(-1, 4), scalar_first=True).as_matrix().reshape(shape + (3, 3))
 
 
 def quat_multiply(p, q):

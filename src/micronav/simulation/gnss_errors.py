@@ -65,7 +65,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 from scipy.special import i0e
 
 from micronav.core.sensor_spec import gauss_markov_discrete
@@ -280,10 +279,13 @@ def simulate_oscillator(
             w = lw * zz[:, 0]
             v = lvw * zz[:, 0] + lv * zz[:, 1]
             # g[k+1] = phi g[k] + w[k]
-            g = np.empty(n)
-            g[0] = g0
-            if m:
-                g[1:], _ = lfilter([1.0], [1.0, -phi], w, zi=[phi * g0])
+            # g[0] = g0, g[1:] = lfilter([1.0], [1.0, -phi], w, zi=[phi * g0]) by the same
+            # operations (direct form II transposed), without importing scipy.signal (~1 s)
+            g2 = np.empty((n, 1))
+            g2[0, 0] = g0
+            g2[1:, 0] = w
+            _nb.gm_recursion(g2, float(phi), 1.0)
+            g = g2[:, 0]
             bias[1:] += np.cumsum(a * g[:-1] + v)
             drift += g
     return ClockSeries(bias, drift)
@@ -357,6 +359,8 @@ def gauss_markov_unit_reference(rng: np.random.Generator, n: int, shape, tau: fl
     out = np.empty_like(z)
     out[0] = x0
     if n > 1:
+        from scipy.signal import lfilter  # deferred: scipy.signal costs ~1 s of import, the reference only
+
         out[1:], _ = lfilter([1.0], [1.0, -phi], drive, axis=0, zi=(phi * x0)[None, ...])
     return out
 

@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from micronav.core.earth import earth_rate_n
 from micronav.core.sensor_spec import ImuSpec, gauss_markov_discrete
@@ -498,6 +497,8 @@ def _gauss_markov_path_reference(x0, sigma, tau, dt, rng):
     if n and np.ptp(dt) <= 1e-9 * mean_dt:
         phi, q = gauss_markov_discrete(sigma, tau, mean_dt)
         phi, q = float(phi), float(q)
+        from scipy.signal import lfilter  # deferred: scipy.signal costs ~1 s of import, the reference only
+
         y, _ = lfilter([1.0], [1.0, -phi], noise * math.sqrt(q), axis=0, zi=phi * x0[None, :])
         return np.vstack([x0[None, :], y])
     return _gauss_markov_loop(x0, sigma, tau, dt, noise)

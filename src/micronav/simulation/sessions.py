@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Sequence, Union
 
 import numpy as np
-from scipy.optimize import brentq
 
 from micronav.core import earth
 from micronav.core.types import Trajectory
@@ -214,6 +213,8 @@ def scene_centre(apc_pos_e, track, depression, squint=0.0, side="right", terrain
             f"the line of sight at depression {depression} rad does not reach the ground "
             f"(below the horizon dip at {float(h)} m)"
         )
+    from scipy.optimize import brentq  # deferred: scipy.optimize costs ~0.3 s of import; runs use _brentq_all
+
     rho = brentq(height, 0.0, rho_min, xtol=1e-7, rtol=1e-15)
     return apc_pos_e + rho * u_e
 
