@@ -152,12 +152,13 @@ def summary(main: MainRun, truth=None) -> dict:
 
 def write_outputs(main: MainRun, truth, out_dir) -> None:
     """main_filter.png: errors (north, up, east) over the flight with the filter's 1-sigma
-    (``truth`` as in :func:`handover_accuracy`)."""
-    import matplotlib
+    (``truth`` as in :func:`handover_accuracy`). Every line is min-max decimated to one bin
+    per pixel column of its panel (:func:`plots.minmax_decimate`, :func:`plots.axis_bins`:
+    the extremes of every bin kept), so the figure shows what the 360 000 samples of a
+    flight hour show, drawn from about 700 of them per line."""
+    from micronav.evaluation import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = plots.pyplot()
     r = main.filter
     truth = main.truth_samples if truth is None else truth
     k = np.searchsorted(r.t, r.epoch_t - 1e-9)
@@ -173,9 +174,11 @@ def write_outputs(main: MainRun, truth, out_dir) -> None:
         sig_n = np.sqrt(np.einsum("kij,kj->ki", C_n_e**2, sig_e**2))
         for j in range(3):
             ax = axs[i, j]
-            ax.plot(r.t, err[:, j] * sc, lw=0.6, color="C0", label="error")
-            ax.plot(r.epoch_t, sig_n[:, j] * sc, color="C3", lw=0.8, label="±1σ (filter)")
-            ax.plot(r.epoch_t, -sig_n[:, j] * sc, color="C3", lw=0.8)
+            bins = plots.axis_bins(ax, dpi=100)
+            ax.plot(*plots.minmax_decimate(r.t, err[:, j] * sc, bins), lw=0.6, color="C0", label="error")
+            t_s, sig_s = plots.minmax_decimate(r.epoch_t, sig_n[:, j] * sc, bins)
+            ax.plot(t_s, sig_s, color="C3", lw=0.8, label="±1σ (filter)")
+            ax.plot(t_s, -sig_s, color="C3", lw=0.8)
             ax.set_title(f"{label} {names[j]}, {unit}", fontsize=9)
             ax.grid(alpha=0.3)
     axs[0, 0].legend(fontsize=7)
