@@ -373,10 +373,11 @@ _BLOCK_CASES = {
 @pytest.mark.parametrize("case", list(_BLOCK_CASES))
 def test_blocked_simulation_equals_the_whole_run_reference(eph, monkeypatch, case):
     """simulate_gnss runs in blocks of epochs with numba kernels (candidate nodes only for the
-    smooth errors); _simulate_reference is the whole-run numpy simulation. Small blocks and
+    smooth errors); tests/reference/gnss_receiver.simulate is the whole-run numpy simulation. Small blocks and
     chunks here: many block boundaries, the carried state crosses each."""
     from micronav.simulation import gnss_receiver as gr
     from micronav.simulation.jamming import JammerConfig
+    from reference import gnss_receiver as gnss_oracle
 
     c = _BLOCK_CASES[case]
     monkeypatch.setattr(gr, "_BLOCK_EPOCHS", 97)
@@ -386,7 +387,7 @@ def test_blocked_simulation_equals_the_whole_run_reference(eph, monkeypatch, cas
     cfg = GnssReceiverConfig(rate_hz=c["rate"], **c["cfg"])
     jam = JammerConfig(**c["jammer"]) if "jammer" in c else None
     a = gr._simulate(pos, vel, t, c["gps"], src, cfg, np.random.default_rng(21), jam, True)
-    b = gr._simulate_reference(pos, vel, t, c["gps"], src, cfg, np.random.default_rng(21), jam, True)
+    b = gnss_oracle.simulate(pos, vel, t, c["gps"], src, cfg, np.random.default_rng(21), jam, True)
     assert np.sum(b.obs.prn >= 0) > 3 * b.obs.t.size
     _assert_same_arrays(_all_arrays(a), _all_arrays(b))
     # the observations alone (no truth kept) are the same arrays
@@ -407,3 +408,9 @@ def test_candidate_nodes_leave_the_arrays_unchanged(eph, monkeypatch):
     b = _all_arrays(simulate_gnss_with_truth(pos, vel, t, gps, eph, cfg, np.random.default_rng(3)))
     for k in b:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_a_run_shorter_than_two_receiver_epochs_is_refused_with_the_reason(eph):
+    pos, vel, t = _manoeuvring(0.05, 200.0)  # 10 samples: one 10 Hz epoch
+    with pytest.raises(ValueError, match="at least two epochs"):
+        simulate_gnss(pos, vel, t, GPS0, eph, GnssReceiverConfig(rate_hz=10.0), np.random.default_rng(1), None)

@@ -29,7 +29,9 @@ from micronav.simulation import gnss_errors as ge
 from micronav.simulation import imu as imu_sim
 from micronav.simulation import jamming
 from micronav.simulation import trajectory as tj
-from micronav.simulation.gnss_receiver import _SatTable, _track_channels
+from micronav.simulation.gnss_receiver import _SatTable
+from reference import estimation as est_oracle
+from reference import gnss_receiver as gnss_oracle
 
 RTOL = 4e-15  # a few ulps
 
@@ -205,9 +207,9 @@ def test_satellite_table_kernel_matches_numpy():
     tab = _SatTable(100.0, pos, vel, clk, drift, valid)
     q_p = rng.integers(0, p, (30, 12))
     q_s = 100.0 + rng.uniform(-2.0, g + 2.0, (30, 12))
-    for a, b in zip(tab.eval(q_p, q_s), tab.eval_reference(q_p, q_s)):
+    for a, b in zip(tab.eval(q_p, q_s), gnss_oracle.sat_table_eval(tab, q_p, q_s)):
         _same(a, b)
-    for a, b in zip(tab.eval(q_p, q_s, pos_only=True), tab.eval_reference(q_p, q_s, pos_only=True)):
+    for a, b in zip(tab.eval(q_p, q_s, pos_only=True), gnss_oracle.sat_table_eval(tab, q_p, q_s, pos_only=True)):
         _same(a, b)
 
 
@@ -220,7 +222,7 @@ def test_tracking_state_machine_kernel_matches_numpy():
     new = rng.random((m, s)) < 0.002
     cfg = jamming.TrackingConfig()
     for dt in (0.1, 0.05):
-        np.testing.assert_array_equal(_track_channels(cn0, ok, new, dt, cfg),
+        np.testing.assert_array_equal(gnss_oracle.track_channels_of(cn0, ok, new, dt, cfg),
                                       jamming.track_channels_reference(cn0, ok, new, dt, cfg))
 
 
@@ -246,7 +248,7 @@ def test_error_propagation_kernel_matches_numpy(session_nav, step, rw):
     frame, nav, _ = session_nav
     Qc = error_model.noise_density(1e-4, 2e-6)
     a = error_model.propagate(frame, nav, Qc, step, rw)
-    b = error_model.propagate_reference(frame, nav, Qc, step, rw)
+    b = est_oracle.propagate_errors(frame, nav, Qc, step, rw)
     _same(a.t, b.t)
     for x, y in ((a.Phi, b.Phi), (a.Qd, b.Qd)):
         for k in range(len(y)):
@@ -313,7 +315,7 @@ def test_light_time_and_geometry_kernels_match_numpy():
     pos_rx = 6.4e6 * rng.standard_normal((m, 3))
     tau = np.empty((m, s))
     nb.light_time(1000.0, 1.0, tab.pos, tab.vel, p, s_rx, pos_rx, OMEGA_E_GPS, C_LIGHT, 0.075, 3, tau)
-    _same(tau, gr._light_time_reference(tab, p, s_rx, pos_rx))
+    _same(tau, gnss_oracle.light_time(tab, p, s_rx, pos_rx))
     args = [2.6e7 * rng.standard_normal((m, s, 3)), 3e3 * rng.standard_normal((m, s, 3)), 1e-4 * rng.standard_normal((m, s)),
             rng.standard_normal((m, s, 3)), 1e-3 * rng.standard_normal((m, s, 3)), 1e-9 * rng.standard_normal((m, s))]
     for off in (None, 0.1 * rng.standard_normal((m, s, 7))):
@@ -323,7 +325,7 @@ def test_light_time_and_geometry_kernels_match_numpy():
         ps_t, vs_t, clk_t, psb, vsb, rho, u, rho_dot, jl = outs
         nb.geometry(*args, np.zeros((1, 1, 7)) if off is None else off, off is not None, tau, pos_rx, vel_rx, jerk,
                     OMEGA_E_GPS, C_LIGHT, ps_t, vs_t, clk_t, psb, vsb, rho, u, rho_dot, jl)
-        ref = gr._geometry_reference(*args, off, tau, pos_rx, vel_rx, jerk)
+        ref = gnss_oracle.geometry(*args, off, tau, pos_rx, vel_rx, jerk)
         for a, b in zip((ps_t, vs_t, clk_t, psb, vsb, rho, u, rho_dot, jl), ref):
             _same(a, b)
 
@@ -447,7 +449,7 @@ def test_set_change_offsets_kernel_matches_numpy():
     valid = rows >= 0
     valid[3000:3100, 4] = False  # a gap: the next run starts from zero again
     a_off, a_rows = gr._set_change_offsets(eph, prns, s_nodes, 1590, rows, valid)
-    b_off, b_rows = gr._set_change_offsets_reference(eph, prns, s_nodes, 1590, rows, valid)
+    b_off, b_rows = gnss_oracle.set_change_offsets(eph, prns, s_nodes, 1590, rows, valid)
     assert len(b_rows) > 30 and np.any(b_off != 0.0)
     _same(a_off, b_off)
     assert a_rows.keys() == b_rows.keys()
@@ -526,7 +528,7 @@ def test_error_propagation_kernel_matches_numpy_structures(session_nav, ecef_nav
         nav = dataclasses.replace(nav, t=nav.t[:1], pos_f=nav.pos_f[:1], vel_f=nav.vel_f[:1],
                                   C_f_b=nav.C_f_b[:1], fsf_f=nav.fsf_f[:0])
     a = error_model.propagate(frame, nav, Qc, step, rw)
-    b = error_model.propagate_reference(frame, nav, Qc, step, rw)
+    b = est_oracle.propagate_errors(frame, nav, Qc, step, rw)
     _same(a.t, b.t)
     assert a.Phi.shape == b.Phi.shape
     for x, y in ((a.Phi, b.Phi), (a.Qd, b.Qd)):
