@@ -23,25 +23,27 @@ from pathlib import Path
 
 import numpy as np
 
+from micronav.gnss._rinex_text import (
+    RinexError,
+    _Deviations,
+    _dfloat,
+    _expect_type,
+    _header_end,
+    _header_numbers,
+    _header_records,
+    _obs_field,
+    _record_numbers,
+    _skip_blank,
+    _time_system,
+)
 from micronav.gnss.rinex import (
     _NAV_FIELDS,
     _NAV_OPTIONAL,
     MixedObs,
     NavData,
-    RinexError,
     _assemble,
-    _Deviations,
-    _dfloat,
     _drop_duplicates,
-    _expect_type,
-    _header_end,
-    _header_numbers,
-    _header_records,
     _kepler_table,
-    _obs_field,
-    _record_numbers,
-    _skip_blank,
-    _time_system,
     calendar_to_gps,
 )
 
