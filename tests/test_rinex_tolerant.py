@@ -85,21 +85,34 @@ def test_rinex2onesat_has_crlf_and_the_receiver_clock_field():
     np.testing.assert_array_equal(obs.rx_clock_offset_s, [-0.12345, -0.12345])  # columns 69-80
 
 
-def test_glab_nav_file_values_as_georinex():
+NAV2 = [WILD / "demo.10n", WILD.parent / "gnss" / "07590920.05n", WILD.parent / "gnss" / "brdc1820.10n",
+        WILD.parent / "gnss" / "slac" / "brdc1180.21n"]
+
+
+@pytest.mark.parametrize("path", NAV2, ids=lambda p: p.name)
+def test_rinex2_nav_values_as_georinex(path):
+    """Every field of every record equal to georinex's (the reader no longer goes through it)."""
     from micronav.gnss.rinex import _GEORINEX_NAME
 
-    nav = read_nav(WILD / "demo.10n")
-    ds = _georinex(WILD / "demo.10n")
+    nav = read_nav(path)
+    ds = _georinex(path)
     e = nav.ephemeris
-    assert sorted(int(s[1:]) for s in ds["sv"].values) == sorted(e.prn.tolist()) == [6, 13]
-    for k, prn in enumerate(e.prn):
-        j = [str(s) for s in ds["sv"].values].index(f"G{prn:02d}")
-        i = int(np.nonzero(np.isfinite(ds["sqrtA"].values[:, j]))[0][0])
+    sv = [str(s) for s in ds["sv"].values]
+    it, js = np.nonzero(np.isfinite(ds["sqrtA"].values))
+    assert len(it) == len(e) == len(nav.records)
+    t_g = (ds["time"].values.astype("datetime64[ns]") - GPS0) / np.timedelta64(1, "s")
+    for i, j in zip(it, js):
+        (k,) = np.nonzero((e.prn == int(sv[j][1:])) & (e.toc_week * 604800.0 + e.toc == t_g[i]))[0]
         for name, gname in _GEORINEX_NAME.items():
             a, b = float(getattr(e, name)[k]), float(ds[gname].values[i, j])
-            assert a == b or (np.isnan(a) and np.isnan(b)), (prn, name, a, b)
+            assert a == b or (np.isnan(a) and np.isnan(b)), (sv[j], name, a, b)
+
+
+def test_glab_nav_file_header():
+    nav = read_nav(WILD / "demo.10n")
+    assert sorted(nav.ephemeris.prn.tolist()) == [6, 13]
     np.testing.assert_array_equal(nav.iono_alpha, [0.1676e-07, 0.2235e-07, -0.1192e-07, -0.1192e-07])
-    assert nav.leap_seconds == 15 and nav.records[0][0] == "G06"
+    assert nav.leap_seconds == 15 and nav.records[0][0] == "G06" and nav.deviations == ()
 
 
 # ------------------------------------------------------------------ each deviation, from a real file
