@@ -295,6 +295,21 @@ def _skip_blank(lines, i, dev, what="record"):
     return j
 
 
+def _obs_fields(path, lineno, sv, codes, body, c0, vals, llis, ssis):
+    """The F14.3,I1,I1 fields of ``codes`` from column ``c0`` of ``body``, appended to
+    ``vals`` (NaN where blank), ``llis`` and ``ssis`` (0 where blank); one call per line."""
+    nan = np.nan
+    for k, code in enumerate(codes):
+        c = c0 + 16 * k
+        v, a, b = body[c : c + 14], body[c + 14 : c + 15], body[c + 15 : c + 16]
+        try:
+            vals.append(float(v) if v.strip() else nan)
+            llis.append(int(a) if a.strip() else 0)
+            ssis.append(int(b) if b.strip() else 0)
+        except ValueError:
+            _obs_field(path, lineno, sv, code, body[c : c + 16], c)  # raises, naming the field
+
+
 def _obs_field(path, lineno, sv, code, fld, c0):
     """One F14.3,I1,I1 observation field -> (value or NaN, lli, ssi)."""
     v = fld[:14]

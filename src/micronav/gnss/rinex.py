@@ -62,7 +62,7 @@ from micronav.gnss._rinex_text import (  # the text layer; its public names re-e
     _header_end,
     _header_numbers,
     _header_records,
-    _obs_field,
+    _obs_fields,
     _read_lines,
     _record_numbers,
     _skip_blank,
@@ -749,14 +749,7 @@ def _read_obs2(path: Path, lines: list[str], version: float, sysc: str, dev: _De
                         f"an epoch line where satellite {raw} of the epoch at line {lineno} was expected: "
                         f"the epoch announces {nsat} satellites, fewer records follow",
                     )
-                for c in range(5):
-                    kt = 5 * m + c
-                    if kt >= n_types:
-                        break
-                    v, l_, s_ = _obs_field(path, i + 1, raw, types_[kt], body[16 * c : 16 * c + 16], 16 * c)
-                    vals.append(v)
-                    llis.append(l_)
-                    ssis.append(s_)
+                _obs_fields(path, i + 1, raw, types_[5 * m : 5 * m + 5], body, 0, vals, llis, ssis)
             epoch_obs[sv] = (codes_now, vals, llis, ssis)
         weeks.append(week)
         sows.append(sow)

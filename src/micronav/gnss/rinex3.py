@@ -31,7 +31,7 @@ from micronav.gnss._rinex_text import (
     _header_end,
     _header_numbers,
     _header_records,
-    _obs_field,
+    _obs_fields,
     _record_numbers,
     _skip_blank,
     _time_system,
@@ -231,12 +231,7 @@ def read_obs3(path: Path, lines: list[str], version: float, sysc: str, dev: _Dev
                 raise RinexError(path, bl, f"satellite {sv}: more observations than the {len(codes)} codes "
                                  f"that SYS / # / OBS TYPES declares for {sv[0]}")
             vals, llis, ssis = [], [], []
-            for k, code in enumerate(codes):
-                c0 = 3 + 16 * k
-                v, l_, s_ = _obs_field(path, bl, raw, code, body[c0 : c0 + 16], c0)
-                vals.append(v)
-                llis.append(l_)
-                ssis.append(s_)
+            _obs_fields(path, bl, raw, codes, body, 3, vals, llis, ssis)
             if sv in epoch_obs:
                 raise RinexError(path, bl, f"satellite {sv} twice in the epoch at line {lineno}")
             epoch_obs[sv] = (codes, vals, llis, ssis)
