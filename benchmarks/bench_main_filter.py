@@ -4,12 +4,10 @@ of the wall and CPU time of ``run_main_filter``, flight seconds per wall second,
 Run (about 1 min for the default 1 h flight; the simulation is not timed)::
 
     .venv/bin/python benchmarks/bench_main_filter.py                       # 1 h, 3 repeats
-    .venv/bin/python benchmarks/bench_main_filter.py --duration 600 --reference
+    .venv/bin/python benchmarks/bench_main_filter.py --duration 600
 
-``--mask-deg`` lowers the receiver's elevation mask (5 deg: about 10 satellites);
-``--reference`` also times the numpy reference path (``use_numba=False``, the code path
-before the numba kernels) on the configuration without the range-bias states and FDE, i.e.
-the filter as it was before issue 5 (slow: about a minute per 10 min of flight).
+``--mask-deg`` lowers the receiver's elevation mask (5 deg: about 10 satellites). (The numpy
+reference path is a test oracle now, ``tests/reference/estimation.py``, and is not timed.)
 """
 
 from __future__ import annotations
@@ -44,7 +42,6 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--mask-deg", type=float, default=5.0, help="receiver elevation mask, deg (default 5)")
-    ap.add_argument("--reference", action="store_true", help="also time the numpy reference path (slow)")
     a = ap.parse_args(argv)
     flight = rc.simulate(a.duration, a.seed, mask_deg=a.mask_deg)
     n_sat = np.sum(flight.gnss.prn >= 0, axis=1)
@@ -61,8 +58,6 @@ def main(argv=None):
     rc.run(short, rc.config(short, "old"), handover_every_s=None)
     rows = [("new: range-bias states + FDE (numba)", rc.config(flight, "new"), a.repeats),
             ("old configuration (numba)", rc.config(flight, "old"), a.repeats)]
-    if a.reference:
-        rows.append(("old configuration, numpy reference path", rc.config(flight, "old", use_numba=False), 1))
     print(f"{'variant':44s} {'wall s':>8s} {'cpu s':>8s} {'flight s / wall s':>18s} {'us / epoch':>11s} {'scalars':>9s}")
     for name, cfg, rep in rows:
         wall, cpu, res = _time(flight, cfg, rep)

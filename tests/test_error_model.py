@@ -10,6 +10,8 @@ from micronav.estimation import correction, error_model, strapdown
 from micronav.estimation.layout import MICRONAV15 as L
 from micronav.estimation.measurements.base import Linearized
 
+from reference import estimation as oracle
+
 
 def _session_imu(duration=11.0, rate=200.0):
     """Level flight at 200 m/s heading north-east in KSK with a gentle manoeuvre: the
@@ -32,7 +34,7 @@ def _session_imu(duration=11.0, rate=200.0):
 def test_strapdown_kernel_matches_numpy_reference():
     frame, s0, imu = _session_imu(duration=2.0)
     a = strapdown.integrate(frame, s0, imu)
-    b = strapdown.integrate_reference(frame, s0, imu)
+    b = oracle.integrate(frame, s0, imu)
     np.testing.assert_allclose(a.pos_f, b.pos_f, atol=1e-9)
     np.testing.assert_allclose(a.vel_f, b.vel_f, atol=1e-11)
     np.testing.assert_allclose(a.C_f_b, b.C_f_b, atol=1e-13)

@@ -523,7 +523,7 @@ from micronav.estimation.integrity import epoch_test  # noqa: E402
 from micronav.estimation.measurements.pseudorange import pseudorange_rows  # noqa: E402
 from micronav.estimation.measurements.pseudorange_rate import pseudorange_rate_rows  # noqa: E402
 from micronav.estimation.measurements.base import kernel_columns  # noqa: E402
-from reference import estimation as ref  # noqa: E402
+from reference import estimation as oracle  # noqa: E402
 from _tolerance import EPS  # noqa: E402
 from micronav.estimation.integrity import FdeConfig, epoch_consistency  # noqa: E402
 
@@ -554,7 +554,7 @@ def test_sequential_update_kernel_matches_scalar_update_in_joseph_form():
     for gate in (3.0, math.inf):
         dx1, P1 = dx.copy(), P.copy()
         flag, z, S, nis = KU.sequential_update(dx1, P1, H, y, R, gate)
-        dx2, P2, (flag2, z2, S2, nis2) = KU.sequential_update_reference(dx, P, H, y, R, gate)
+        dx2, P2, (flag2, z2, S2, nis2) = oracle.sequential_update(dx, P, H, y, R, gate)
         np.testing.assert_array_equal(flag, flag2)
         # rounding of m scalar updates only (tests/_tolerance.py); z and the NIS are
         # normalised innovations, compared to the same bound
@@ -566,7 +566,7 @@ def test_sequential_update_kernel_matches_scalar_update_in_joseph_form():
     assert (flag == KU.GATED).sum() >= 1 or gate == math.inf
     # fewer columns than states: the missing ones are zero
     f1, _, _, _ = KU.sequential_update(dx.copy(), P.copy(), H[:, :19], y, R, math.inf)
-    _, _, (f2, _, _, _) = KU.sequential_update_reference(dx, P, H[:, :19], y, R, math.inf)
+    _, _, (f2, _, _, _) = oracle.sequential_update(dx, P, H[:, :19], y, R, math.inf)
     np.testing.assert_array_equal(f1, f2)
 
 
@@ -585,7 +585,7 @@ def test_propagation_kernels_match_the_numpy_reference(kernel_filter, structured
     args = (P, f._F0, f._idx, grad, fsf, C, dts, dts.sum(), f._q, 1e-6, 1e-9, decay, qd)
     assert PG.structure_ok(f._F0, f._idx)
     a = PG.propagate_covariance(*args, structured=structured)
-    b = PG.propagate_covariance_reference(*args)
+    b = oracle.propagate_covariance(*args)
     # Kst steps of Phi P Phi^T + Qd: rounding only, bounded as for Kst updates (tests/_tolerance.py)
     assert_covariance_close(a, b, Kst)
     assert np.array_equal(a, a.T)  # the kernel symmetrises by construction
@@ -598,14 +598,14 @@ def test_prediction_input_kernels_match_the_numpy_reference():
     dth, dv = rng.standard_normal((n, 3)) * 1e-3, rng.standard_normal((n, 3)) * 0.05
     ba, bg = rng.standard_normal(3) * 1e-3, rng.standard_normal(3) * 1e-6
     for a, b in zip(PG.compensate_increments(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500),
-                    PG.compensate_increments_reference(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500)):
+                    oracle.compensate_increments(t, dth, dv, 5.0, ba, bg, 1 / 300, 1 / 500)):
         # a handful of flops per element: 1e-14 is ~45 ulps
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-18)
     C = rotations.rotvec_to_dcm(rng.standard_normal((n + 1, 3)))
     fsf = rng.standard_normal((n, 3))
     g = np.array([0.0, 0.0, -9.8])
     out = PG.step_inputs(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
-    ref = PG.step_inputs_reference(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
+    ref = oracle.step_inputs(t, fsf, C, dth, 2, g, 1e-4, 2e-4, 30.0)
     assert out[0].shape == (11, 3)
     for a, b in zip(out, ref):  # sums over the step's samples and 3x3 products: ~4500 ulps allowed
         np.testing.assert_allclose(a, b, rtol=1e-12)
@@ -621,7 +621,7 @@ def test_measurement_row_kernels_match_the_numpy_oracle(jac_setup, mean_rate):
     for o in (obs, absent):
         pm = PseudorangeModel(L, LEVER_GNSS * 5.0, 1.0, True, 10 * DEG, noise_inflation=2.0)
         b = pm.linearize_epoch(ctx, o, 0)
-        y0, H0, R0, ch0 = ref.pseudorange_rows(pm, ctx, o, 0)
+        y0, H0, R0, ch0 = oracle.pseudorange_rows(pm, ctx, o, 0)
         np.testing.assert_array_equal(b.channel, ch0)
         # physical units: ranges of 2e7 m have an ulp of 4e-9 m; 1e-7 m is ~25 ulps, 7 orders
         # below the metre-level noise. H entries are unit vectors and lever-arm terms of order
@@ -636,7 +636,7 @@ def test_measurement_row_kernels_match_the_numpy_oracle(jac_setup, mean_rate):
         assert not np.any(H[:, L.n:])
         rm = PseudorangeRateModel(L, LEVER_GNSS * 5.0, 0.05, True, 10 * DEG, mean_rate)
         b = rm.linearize_epoch(ctx, o, 0)
-        y0, H0, R0, ch0 = ref.pseudorange_rate_rows(rm, ctx, o, 0)
+        y0, H0, R0, ch0 = oracle.pseudorange_rate_rows(rm, ctx, o, 0)
         np.testing.assert_array_equal(b.channel, ch0)
         # physical units: the mean rate takes the 3e4 m clock term over the 0.1 s interval, whose
         # ulp is 4e-11 m/s; 1e-8 m/s is ~250 such ulps and 6 orders below the 0.05 m/s noise.
@@ -659,7 +659,7 @@ def test_altimeter_and_radar_rows_match_the_numpy_oracle(jac_setup):
     for terrain in (lambda lat, lon: 120.0, lambda lat, lon: 300.0 + 1e3 * lat - 2e3 * lon):
         am = AltimeterModel(L, terrain, LEVER_ALT * 3.0, 0.5)
         lin = am.linearize(AltimeterContext(ctx, 4700.0, 0.3))
-        y0, H0, R0 = ref.altimeter_row(am, ctx, 4700.0, 0.3)
+        y0, H0, R0 = oracle.altimeter_row(am, ctx, 4700.0, 0.3)
         # the kernel's geodetic height (core.earth's iteration, compiled) and the numpy one
         # agree to 1e-9 m (test_small_kernels_match_their_twins); the row's other terms are
         # a few flops: 1e-8 m and ~100 ulps of the unit vector are the bounds
@@ -674,7 +674,7 @@ def test_altimeter_and_radar_rows_match_the_numpy_oracle(jac_setup):
         rc = RadarLosContext(ctx.vel_e, ctx.C_e_b, np.array([0.01, -0.02, 0.005]), np.array([2.0, -0.8, 0.4]),
                              np.array([0.0, 0.0, 0.03]))
         lin = rm.linearize(rc)
-        y0, H0, R0 = ref.radar_los_row(rm, rc)
+        y0, H0, R0 = oracle.radar_los_row(rm, rc)
         # velocities of ~160 m/s (ulp 3e-14 m/s): 1e-12 m/s is ~40 ulps of the sums
         assert lin.y == pytest.approx(y0, abs=1e-12)
         np.testing.assert_allclose(lin.H, H0, rtol=0, atol=1e-12)
@@ -748,7 +748,7 @@ def test_epoch_update_kernel_matches_the_reference(kernel_filter):
         ya, Ra = rng.standard_normal(2), np.full(2, 0.25)
         rb, s2 = rng.standard_normal(n - n0) * 0.3, np.full(n - n0, 1.5)
         out = []
-        for fn in (KU.epoch_update, KU.epoch_update_reference):
+        for fn in (KU.epoch_update, oracle.epoch_update):
             P1, dx1 = P.copy(), dx.copy()
             gp, gn = np.zeros(64), np.zeros(64)
             gp[prn[0]] = 14.9 if trial % 6 == 5 else 0.0  # an alarm for this one
@@ -768,9 +768,9 @@ def test_epoch_update_kernel_matches_the_reference(kernel_filter):
         np.testing.assert_allclose(gn1, gn2, rtol=1e-12)
 
 
-def test_whole_filter_numba_path_matches_the_numpy_path():
-    """The fused kernels against the step-by-step numpy path over 20 s of noisy data, with
-    range-bias states, FDE, an outlier and an altimeter."""
+def test_whole_filter_matches_the_numpy_oracle():
+    """The compiled filter against the step-by-step numpy oracle of tests/reference over 20 s
+    of noisy data, with range-bias states, FDE, an outlier and an altimeter."""
     t, pos, vel, C, imu, obs = _ideal_case(20.0)
     rng = np.random.default_rng(9)
     pr = obs.pseudorange_m + 0.5 * rng.standard_normal(obs.pseudorange_m.shape)
@@ -780,12 +780,11 @@ def test_whole_filter_numba_path_matches_the_numpy_path():
     t_alt = np.arange(0.0, 20.0, 0.05)
     _, _, h = earth.ecef_to_geodetic(pos[np.rint(t_alt * 200).astype(int)] + C @ LEVER_ALT)
     alt = (t_alt, h - 120.0 + 0.3 * rng.standard_normal(len(t_alt)), np.full(len(t_alt), 0.3))
-    out = []
-    for use_numba in (True, False):
-        cfg = mf.MainFilterConfig.from_imu_spec(imu_preset("navigation"), lever_gnss_b=tuple(LEVER_GNSS),
-                                                lever_alt_b=tuple(LEVER_ALT), use_numba=use_numba)
-        out.append(mf.run_main_filter(imu, obs, alt, strapdown.NavState(pos[0], vel[0], C), P0_NAV, cfg,
-                                      handover_times=[5.0, 15.0], terrain=lambda lat, lon: 120.0, clock=(3.0e4, 2.0)))
+    cfg = mf.MainFilterConfig.from_imu_spec(imu_preset("navigation"), lever_gnss_b=tuple(LEVER_GNSS),
+                                            lever_alt_b=tuple(LEVER_ALT))
+    args = (imu, obs, alt, strapdown.NavState(pos[0], vel[0], C), P0_NAV, cfg)
+    kw = dict(handover_times=[5.0, 15.0], terrain=lambda lat, lon: 120.0, clock=(3.0e4, 2.0))
+    out = [mf.run_main_filter(*args, **kw), oracle.run_main_filter_reference(*args, **kw)]
     a, b = out
     np.testing.assert_allclose(a.pos_e, b.pos_e, rtol=0, atol=1e-6)
     np.testing.assert_allclose(a.vel_e, b.vel_e, rtol=0, atol=1e-8)

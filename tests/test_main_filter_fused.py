@@ -1,7 +1,10 @@
-"""The compiled event loop of the main filter (:mod:`micronav.estimation._loop_kernel`)
-against the per-node Python loop it replaces: bit-identical results (every output array and
-every logged event), in clear sky and through every fault the filter handles, because each
-hand-back to Python runs the ordinary per-node code. Also the DEM terrain grid."""
+"""The compiled event loop of the main filter (:mod:`micronav.estimation.main_filter.loop_kernel`)
+against the per-node oracle it replaces (``tests/reference/estimation.walk_per_node`` over the
+same :class:`~micronav.estimation.main_filter.MainFilter`): bit-identical results (every output
+array and every logged event), in clear sky and through every fault the filter handles. Bit
+identity is the right check here, on any CPU: both paths run the same compiled kernels on the
+same numbers in the same order (each hand-back to Python runs the ordinary per-node code);
+only the walk over the nodes differs. Also the DEM terrain grid."""
 
 from __future__ import annotations
 
@@ -16,14 +19,20 @@ from micronav.estimation import main_filter as mf
 from micronav.estimation.terrain_grid import TerrainGrid, grid_height
 from micronav.simulation import faults
 
-from test_faults import _run, case  # noqa: F401  (the synthetic 120 s case and its runner)
+from reference import estimation as oracle
+from test_faults import P0_NAV, _run, case  # noqa: F401  (the synthetic 120 s case and its runner)
+
+
+def _per_node(case, obs=None, imu=None, cfg=None, hand=None, terrain=None, alt=None, P0=P0_NAV):
+    """:func:`test_faults._run` through the per-node oracle (the same kernels, node by node)."""
+    return oracle.run_main_filter_reference(case["imu"] if imu is None else imu, case["obs"] if obs is None else obs,
+                                         alt, case["nav0"], P0, case["cfg"] if cfg is None else cfg,
+                                         clock=(3.0e4, 2.0), handover_times=hand, terrain=terrain,
+                                         filter_cls=mf.MainFilter)
 
 
 def _both(case, **kw):
-    cfg = kw.pop("cfg", case["cfg"])
-    fused = _run(case, cfg=dataclasses.replace(cfg, fused_loop=True), **kw)
-    plain = _run(case, cfg=dataclasses.replace(cfg, fused_loop=False), **kw)
-    return fused, plain
+    return _run(case, **kw), _per_node(case, **kw)
 
 
 def _assert_identical(a: mf.MainFilterResult, b: mf.MainFilterResult):
@@ -76,11 +85,10 @@ def test_fused_loop_with_altimeter_on_a_grid_terrain(case):  # noqa: F811
     lat, lon, h = earth.ecef_to_geodetic(case["pos"][k])
     alt = (t, np.asarray(h) - 120.0 + rng.normal(0.0, 0.5, len(t)), np.full(len(t), 0.5))
     terrain = TerrainGrid.constant(120.0)
-    res = {}
-    for fused in (True, False):
-        cfg = dataclasses.replace(case["cfg"], fused_loop=fused)
-        res[fused] = mf.run_main_filter(case["imu"], case["obs"], alt, case["nav0"], np.diag([1.0] * 3 + [0.01] * 3
-                                        + [1e-6] * 3), cfg, clock=(3.0e4, 2.0), terrain=terrain)
+    P0 = np.diag([1.0] * 3 + [0.01] * 3 + [1e-6] * 3)
+    res = {True: mf.run_main_filter(case["imu"], case["obs"], alt, case["nav0"], P0, case["cfg"], clock=(3.0e4, 2.0),
+                                    terrain=terrain),
+           False: _per_node(case, alt=alt, terrain=terrain, P0=P0)}
     _assert_identical(res[True], res[False])
     assert res[True].alt_used.sum() > 500
 

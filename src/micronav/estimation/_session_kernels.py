@@ -3,7 +3,8 @@
 (start state, bias compensation, APC outputs raw and corrected).
 
 The kernels repeat the numpy code they replace operation for operation (the numpy versions
-stay in the public modules as references, tested in ``tests/test_kernels.py``): matrix
+are in the public modules, or are test oracles in ``tests/reference/estimation.py``;
+tested in ``tests/test_kernels.py``): matrix
 products are formed as OpenBLAS forms them, one chain of fused multiply-adds per element in
 the order of the inner index (:mod:`micronav._numba`); products by exact zeros may be left
 out or kept (they change at most the sign of a zero), so the result is equal bit for bit
@@ -52,7 +53,7 @@ BQ = 128  # node intervals whose Taylor series are summed together (SIMD lanes),
 @njit(cache=True)
 def propagate_nodes(t, fsf_f, C_f_b, nodes, U, Gam, Qc, rw_sq, use_rw, order, Phi_out, Qd_out):
     """error_model.propagate over the nodes (see its docstring; the plain numpy loop is
-    error_model.propagate_reference): F and G at each node interval's middle, Van Loan's
+    the oracle ``propagate_errors`` of tests/reference/estimation.py): F and G at each node interval's middle, Van Loan's
     matrix exponential as a Taylor series to ``order`` (error_model.discretize), Phi(t_k, t0)
     and Qd(t_k) accumulated. ``rw_sq``: the squared bias random-walk densities (accel, gyro),
     formed by the caller as Python floats. Equal to the reference bit for bit.
@@ -165,7 +166,7 @@ def _van_loan_entries(t, fsf_f, C_f_b, nodes, U, Gam, Qc, rw_sq, use_rw):
     are zeros (up to a multiple of 16)."""
     n = N
     nq = nodes.shape[0] - 1
-    # Qx = diag(Qc, rw_a^2 I, rw_g^2 I) and Gx = [G, 0 | I (bias walks)] (propagate_reference)
+    # Qx = diag(Qc, rw_a^2 I, rw_g^2 I) and Gx = [G, 0 | I (bias walks)] (the oracle propagate_errors)
     Qx = np.zeros((NX, NX))
     for a in range(NW):
         for b in range(NW):

@@ -121,8 +121,8 @@ def propagate(frame: EarthFixedFrame, nav: NavSolution, Qc, step: int = 20,
     ((m/s^2)/sqrt(s), (rad/s)/sqrt(s)) modelling slowly varying systematic errors.
 
     A numba kernel over the nodes (:func:`._session_kernels.propagate_nodes`): the same
-    operations as :func:`propagate_reference` (the plain numpy loop: :func:`system_matrices`,
-    :func:`discretize`), equal bit for bit: the products by the zeros of Van Loan's matrix
+    operations as the plain numpy loop over :func:`system_matrices` and :func:`discretize`
+    (the oracle in ``tests/reference/estimation.py``), equal bit for bit: the products by the zeros of Van Loan's matrix
     left out, the Taylor series of every node interval summed together (SIMD), each row of
     it stopped at the order after which its remaining terms provably round away, and the
     divisions by the orders formed exactly without a division. The gravity gradient is a
@@ -145,39 +145,4 @@ def propagate(frame: EarthFixedFrame, nav: NavSolution, Qc, step: int = 20,
         c(nav.t, dtype=float), c(nav.fsf_f, dtype=float), c(nav.C_f_b, dtype=float), nodes.astype(np.int64),
         c(frame.omega_ie_f, dtype=float), Gam, c(Qc, dtype=float), rw_sq, bias_rw is not None, 10, Phi, Qd,
     )
-    return ErrorPropagation(nav.t[nodes], Phi, Qd)
-
-
-def propagate_reference(frame: EarthFixedFrame, nav: NavSolution, Qc, step: int = 20,
-                        bias_rw=None) -> ErrorPropagation:
-    """Plain numpy twin of :func:`propagate` (the loop over nodes), for tests."""
-    n_inc = len(nav.fsf_f)
-    nodes = np.unique(np.r_[np.arange(0, n_inc, step), n_inc])
-    U = frame.omega_ie_f
-    Phi = np.empty((len(nodes), L.n, L.n))
-    Qd = np.empty_like(Phi)
-    Phi[0] = np.eye(L.n)
-    Qd[0] = 0.0
-    # The gravity gradient (~1.5e-6 1/s^2) changes by parts in 1e4 over a session of a few
-    # km: one evaluation at the middle of the span is exact to ~1e-10 1/s^2.
-    k_mid = len(nav.pos_f) // 2
-    Gam = frame.C_f_e @ earth.gravity_gradient_e(frame.to_e(nav.pos_f[k_mid])) @ frame.C_f_e.T
-    for i in range(1, len(nodes)):
-        k0, k1 = nodes[i - 1], nodes[i]
-        dt = nav.t[k1] - nav.t[k0]
-        km = (k0 + k1) // 2
-        fsf = nav.fsf_f[k0:k1].mean(axis=0)
-        F, G = system_matrices(fsf, nav.C_f_b[km], U, Gam)
-        Gx = np.zeros((L.n, L.n + NL.n))
-        Gx[:, : NL.n] = G
-        Qx = np.zeros((L.n + NL.n, L.n + NL.n))
-        Qx[: NL.n, : NL.n] = Qc
-        if bias_rw is not None:
-            Gx[L.ba, NL.n + L.ba.start : NL.n + L.ba.stop] = np.eye(3)
-            Gx[L.bg, NL.n + L.bg.start : NL.n + L.bg.stop] = np.eye(3)
-            Qx[NL.n + L.ba.start : NL.n + L.ba.stop, NL.n + L.ba.start : NL.n + L.ba.stop] = np.eye(3) * bias_rw[0] ** 2
-            Qx[NL.n + L.bg.start : NL.n + L.bg.stop, NL.n + L.bg.start : NL.n + L.bg.stop] = np.eye(3) * bias_rw[1] ** 2
-        Phi_i, Qd_i = discretize(F, Gx, Qx, dt)
-        Phi[i] = Phi_i @ Phi[i - 1]
-        Qd[i] = Phi_i @ Qd[i - 1] @ Phi_i.T + Qd_i
     return ErrorPropagation(nav.t[nodes], Phi, Qd)

@@ -18,7 +18,6 @@ import numpy as np
 from numba import njit
 
 from micronav.estimation._geo_kernels import _rotvec_left_kernel
-from micronav.estimation.correction import scalar_update
 from micronav.estimation.integrity import _epoch_test_kernel
 
 #: outcome codes of :func:`sequential_update` per row
@@ -139,37 +138,6 @@ def sequential_update(dx, P, H, y, R, gate_sigma: float):
     nis = _sequential_kernel(dx, P, np.ascontiguousarray(H, dtype=float), np.asarray(y, dtype=float),
                              np.asarray(R, dtype=float), gate2, flag, z, s)
     return flag, z, s, float(nis)
-
-
-def sequential_update_reference(dx, P, H, y, R, gate_sigma: float):
-    """Numpy twin of :func:`sequential_update` (the original code path: one
-    :func:`~micronav.estimation.correction.scalar_update` per row). Returns the new
-    ``(dx, P)`` and ``(flag, z, S, nis)``."""
-    gate2 = float(gate_sigma) ** 2
-    m = len(y)
-    flag = np.empty(m, dtype=np.int8)
-    z = np.empty(m)
-    S = np.empty(m)
-    nis = 0.0
-    if H.shape[1] < len(dx):
-        H = np.hstack([H, np.zeros((H.shape[0], len(dx) - H.shape[1]))])
-    for i in range(m):
-        h = H[i]
-        s = float(h @ P @ h) + R[i]
-        nu = y[i] - float(h @ dx)
-        S[i] = s
-        if not (s > 0.0) or not np.isfinite(nu):
-            flag[i], z[i] = INVALID, np.nan
-            continue
-        z[i] = nu / np.sqrt(s)
-        if nu * nu > gate2 * s:
-            flag[i] = GATED
-            continue
-        dx, P, _ = scalar_update(dx, P, h, y[i], R[i])
-        nis += nu * nu / s
-        flag[i] = USED
-    return dx, P, (flag, z, S, nis)
-
 
 
 # ---------------------------------------------------------------------------------- innovation covariance
@@ -386,8 +354,8 @@ def _epoch_kernel(P, dx, y, H, R, prn, slot, n0, range_bias, slot_sigma2, quar, 
 def epoch_update(P, dx, y, H, R, prn, slot, n0, range_bias, slot_sigma2, quar, prr_y, prr_H, prr_R, prr_row,
                  prr_ok, alt_y, alt_H, alt_R, gate_sigma, min_sat, fde, chi2_tab, g_pos, g_neg):
     """All the corrections of one filter node, in place on ``P``, ``dx`` and the CUSUM
-    arrays ``g_pos``, ``g_neg`` (indexed by PRN) (numba kernel; twin
-    :func:`epoch_update_reference`).
+    arrays ``g_pos``, ``g_neg`` (indexed by PRN) (numba kernel; its numpy oracle is
+    ``tests/reference/estimation.py``).
 
     The m pseudorange rows ``(y, H, R)`` (H with the range-bias column of each row's
     ``slot`` set; ``prn`` (m,); ``quar`` (m,) the rows of satellites in quarantine), the
@@ -432,94 +400,6 @@ def epoch_update(P, dx, y, H, R, prn, slot, n0, range_bias, slot_sigma2, quar, p
                            prr_row, prr_ok, alt_y, alt_H, alt_R, gate2, int(min_sat), on, chi2_tab, float(w), int(mx),
                            float(k), float(h), float(bzt), g_pos, g_neg, flag, z, bz, prr_flag, alt_flag, stats)
     return int(status), flag, z, bz, prr_flag, alt_flag, stats
-
-
-def epoch_update_reference(P, dx, y, H, R, prn, slot, n0, range_bias, slot_sigma2, quar, prr_y, prr_H, prr_R,
-                           prr_row, prr_ok, alt_y, alt_H, alt_R, gate_sigma, min_sat, fde, chi2_tab, g_pos, g_neg):
-    """Numpy twin of :func:`epoch_update` (same arguments and outputs), built from
-    :func:`sequential_update_reference` and
-    :func:`micronav.estimation.integrity.epoch_consistency`."""
-    from micronav.estimation.integrity import epoch_consistency
-
-    m, mr, ma = len(y), len(prr_y), len(alt_y)
-    flag = np.full(m, NOT_PROCESSED, dtype=np.int8)
-    z = np.zeros(m)
-    bz = np.zeros(m)
-    prr_flag = np.full(mr, NOT_PROCESSED, dtype=np.int8)
-    alt_flag = np.empty(ma, dtype=np.int8)
-    stats = np.zeros(N_STATS)
-    on = fde is not None and fde.enabled
-
-    def seq(Hs, ys, Rs, kind):
-        dx2, P2, (f, _, _, nis) = sequential_update_reference(dx, P, Hs, ys, Rs, gate_sigma)
-        dx[:] = dx2
-        P[:] = P2
-        stats[ST_NIS] += nis
-        stats[kind] += nis
-        return f
-
-    status = EPOCH_NO_GNSS
-    if m:
-        status = EPOCH_OK
-        nu = y - H @ dx
-        S = H @ P @ H.T + np.diag(R)
-        z = nu / np.sqrt(np.diag(S))
-        has = slot >= 0
-        if np.any(has):
-            sl = slot[has]
-            sig2 = slot_sigma2[sl]
-            var = np.maximum(sig2 - P[n0 + sl, n0 + sl], 0.1 * sig2)
-            bz[has] = (range_bias[sl] - dx[n0 + sl]) / np.sqrt(var)
-        flag[quar] = QUARANTINED
-        if on:
-            for i in np.flatnonzero(~quar & np.isfinite(z)):
-                p = prn[i]
-                g_pos[p] = max(0.0, g_pos[p] + z[i] - fde.cusum_k)
-                g_neg[p] = max(0.0, g_neg[p] - z[i] - fde.cusum_k)
-                if max(g_pos[p], g_neg[p]) > fde.cusum_h or abs(bz[i]) > fde.bias_z:
-                    flag[i] = ALARMED
-        alarmed = np.flatnonzero(flag == ALARMED)
-        if alarmed.size >= 2 and 2 * alarmed.size > m - int(np.sum(quar)):  # an epoch fault
-            g_pos[prn[alarmed]] = 0.0
-            g_neg[prn[alarmed]] = 0.0
-            flag[alarmed] = NOT_PROCESSED
-            status = EPOCH_REJECTED
-        cand = np.flatnonzero(flag == NOT_PROCESSED) if status == EPOCH_OK else np.zeros(0, dtype=int)
-        if on and cand.size:
-            r = epoch_consistency(nu[cand], S[np.ix_(cand, cand)], fde.epoch_pfa, fde.w_threshold, fde.max_exclusions)
-            stats[ST_T] = r.T
-            flag[cand[r.excluded]] = EXCLUDED
-            if not r.ok:
-                status = EPOCH_REJECTED
-        n_use = int(np.sum(flag == NOT_PROCESSED))
-        if status == EPOCH_OK and n_use < max(min_sat, 1):
-            status = EPOCH_COAST
-        stats[ST_PR_EXCL] = np.sum((flag == QUARANTINED) | (flag == ALARMED) | (flag == EXCLUDED))
-        if status == EPOCH_REJECTED:
-            flag[flag != QUARANTINED] = EXCLUDED
-            stats[ST_PR_EXCL] = m
-        if status == EPOCH_OK:
-            rows = np.flatnonzero(flag == NOT_PROCESSED)
-            f1 = seq(H[rows], y[rows], R[rows], ST_NIS_PR)
-            flag[rows] = f1
-            stats[ST_PR_USED] = np.sum(f1 == USED)
-            stats[ST_PR_REJ] = np.sum(f1 != USED)
-            ok = np.array([prr_ok[a] and prr_row[a] >= 0 and flag[prr_row[a]] in (USED, GATED) for a in range(mr)],
-                          dtype=bool)
-            stats[ST_PRR_DISC] = np.sum(~ok)
-            if np.any(ok):
-                kk = np.flatnonzero(ok)
-                f2 = seq(prr_H[kk], prr_y[kk], prr_R[kk], ST_NIS_PRR)
-                prr_flag[kk] = f2
-                stats[ST_PRR_USED] = np.sum(f2 == USED)
-                stats[ST_PRR_REJ] = np.sum(f2 != USED)
-    if ma:
-        f3 = seq(alt_H, alt_y, alt_R, ST_NIS_ALT)
-        alt_flag[:] = f3
-        stats[ST_ALT_USED] = np.sum(f3 == USED)
-        stats[ST_ALT_REJ] = np.sum(f3 != USED)
-    return status, flag, z, bz, prr_flag, alt_flag, stats
-
 
 
 @njit(cache=True)

@@ -191,52 +191,6 @@ def propagate_covariance(P, F0, idx, grad, fsf, C_mid, dts, DT, q, q_vel_extra=0
     return out
 
 
-#: where [f x] goes in the (vel, att) block of F: rows, columns, components of f and signs
-_FX_ROWS = np.array([0, 0, 1, 1, 2, 2])
-_FX_COLS = np.array([1, 2, 0, 2, 0, 1])
-_FX_COMP = np.array([2, 1, 2, 0, 1, 0])
-_FX_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
-
-
-def propagate_covariance_reference(P, F0, idx, grad, fsf, C_mid, dts, DT, q, q_vel_extra=0.0, q_att_extra=0.0,
-                                   decay=None, qd_bias=None):
-    """Numpy twin of :func:`propagate_covariance`: the filter's original code path (step
-    matrices stacked, their product, the Van Loan series) with the Gauss-Markov block
-    appended as a diagonal transition."""
-    P = np.asarray(P, dtype=float)
-    n, n0 = P.shape[0], F0.shape[0]
-    ip, iv, ia, iba, ibg = (int(i) for i in idx)
-    pos, vel, att = slice(ip, ip + 3), slice(iv, iv + 3), slice(ia, ia + 3)
-    ba, bg = slice(iba, iba + 3), slice(ibg, ibg + 3)
-    F = np.repeat(np.asarray(F0, dtype=float)[None], len(dts), axis=0)
-    F[:, vel, pos] = grad
-    F[:, iv + _FX_ROWS, ia + _FX_COLS] = fsf[:, _FX_COMP] * _FX_SIGN
-    F[:, vel, ba] = -C_mid
-    F[:, att, bg] = C_mid
-    A = F * np.asarray(dts)[:, None, None]
-    Phis = A + 0.5 * (A @ A)
-    diag = np.arange(n0)
-    Phis[:, diag, diag] += 1.0
-    Phi = Phis[0]
-    for k in range(1, len(dts)):
-        Phi = Phis[k] @ Phi
-    Fm = A.sum(axis=0) / DT
-    FQ = Fm * q[None, :]
-    Qd = np.diag(q * DT) + (FQ + FQ.T) * (0.5 * DT**2) + (FQ @ Fm.T) * (DT**3 / 3.0)
-    Qd[diag[att], diag[att]] += q_att_extra
-    Qd[diag[vel], diag[vel]] += q_vel_extra
-    decay = np.ones(n - n0) if decay is None else np.asarray(decay, dtype=float)
-    qd_bias = np.zeros(n - n0) if qd_bias is None else np.asarray(qd_bias, dtype=float)
-    Phi_aug = np.zeros((n, n))
-    Phi_aug[:n0, :n0] = Phi
-    Phi_aug[n0:, n0:] = np.diag(decay)
-    Qd_aug = np.zeros((n, n))
-    Qd_aug[:n0, :n0] = Qd
-    Qd_aug[n0:, n0:] = np.diag(qd_bias)
-    out = Phi_aug @ P @ Phi_aug.T + Qd_aug
-    return 0.5 * (out + out.T)
-
-
 # ---------------------------------------------------------------------------------- prediction inputs
 @njit(cache=True)
 def _compensate_kernel(t, dth, dv, t0, ba, bg, inv_ta, inv_tg, dth_c, dv_c):
@@ -261,16 +215,6 @@ def compensate_increments(t, dtheta_b, dvel_b, t0, ba, bg, inv_tau_a, inv_tau_g)
     _compensate_kernel(np.asarray(t, dtype=float), dth, dv, float(t0), np.asarray(ba, dtype=float),
                        np.asarray(bg, dtype=float), float(inv_tau_a), float(inv_tau_g), dth_c, dv_c)
     return dth_c, dv_c
-
-
-def compensate_increments_reference(t, dtheta_b, dvel_b, t0, ba, bg, inv_tau_a, inv_tau_g):
-    """Numpy twin of :func:`compensate_increments` (the filter's original code)."""
-    t = np.asarray(t, dtype=float)
-    dt = np.diff(t)
-    tm = 0.5 * (t[1:] + t[:-1]) - t0
-    ba_t = np.asarray(ba) * np.exp(-tm * inv_tau_a)[:, None]
-    bg_t = np.asarray(bg) * np.exp(-tm * inv_tau_g)[:, None]
-    return dtheta_b - bg_t * dt[:, None], dvel_b - ba_t * dt[:, None]
 
 
 @njit(cache=True)
@@ -324,23 +268,6 @@ def step_inputs(t, fsf_inc, C_f_b, dtheta_c, imu_per_step, g_e, gyro_sf_misalign
                         int(imu_per_step), np.asarray(g_e, dtype=float), float(gyro_sf_misalign),
                         float(accel_sf_misalign), float(tau), fsf, C_mid, dts, q)
     return fsf, C_mid, dts, float(q[0]), float(q[1])
-
-
-def step_inputs_reference(t, fsf_inc, C_f_b, dtheta_c, imu_per_step, g_e, gyro_sf_misalign, accel_sf_misalign, tau):
-    """Numpy twin of :func:`step_inputs` (the filter's original code)."""
-    t = np.asarray(t, dtype=float)
-    n_inc = len(fsf_inc)
-    dt = np.diff(t)
-    b = np.r_[np.arange(0, n_inc, imu_per_step), n_inc]
-    dts = t[b[1:]] - t[b[:-1]]
-    fsf = np.add.reduceat(fsf_inc * dt[:, None], b[:-1], axis=0) / dts[:, None]
-    C_mid = C_f_b[(b[:-1] + b[1:]) // 2]
-    w = np.add.reduceat(dtheta_c, b[:-1], axis=0)
-    q_att = gyro_sf_misalign**2 * tau * float(np.sum(np.einsum("ki,ki->k", w, w) / dts))
-    acc = fsf + g_e
-    q_vel = accel_sf_misalign**2 * tau * float(np.sum(np.einsum("ki,ki->k", acc, acc) * dts))
-    return fsf, C_mid, dts, q_att, q_vel
-
 
 
 # ---------------------------------------------------------------------------------- structured propagation

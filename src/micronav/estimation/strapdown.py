@@ -17,7 +17,7 @@ Discretisation (increment k spans [t_k, t_k+1]): attitude by the rotation vector
 two-sample coning term; velocity from the specific-force increment rotated with the
 rotation and sculling terms and the frame's own rotation over half a step; gravity and
 Coriolis at the predicted mid-step; position by the trapezoid. The kernel is numba
-compiled; :func:`integrate_reference` is the plain numpy twin used by the tests.
+compiled; its plain numpy oracle is in ``tests/reference/estimation.py``.
 """
 
 from __future__ import annotations
@@ -271,33 +271,3 @@ def integrate(frame: EarthFixedFrame, state0: NavState, imu: ImuSamples,
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
-
-
-def integrate_reference(frame: EarthFixedFrame, state0: NavState, imu: ImuSamples,
-                        prev_increments=None) -> NavSolution:
-    """Plain numpy twin of :func:`integrate` (same algorithm, no numba) for tests."""
-    from micronav.core.rotations import rotvec_to_dcm
-
-    U = frame.omega_ie_f
-    n = len(imu)
-    pos = np.empty((n + 1, 3))
-    vel = np.empty((n + 1, 3))
-    C = np.empty((n + 1, 3, 3))
-    fsf = np.empty((n, 3))
-    pos[0], vel[0], C[0] = state0.pos_f, state0.vel_f, state0.C_f_b
-    dth_p, dv_p = (np.zeros(3), np.zeros(3)) if prev_increments is None else prev_increments
-    for k in range(n):
-        dt = imu.t[k + 1] - imu.t[k]
-        dth, dv = imu.dtheta_b[k], imu.dvel_b[k]
-        phi = dth + np.cross(dth_p, dth) / 12.0
-        dvb = dv + 0.5 * np.cross(dth, dv) + (np.cross(dth_p, dv) + np.cross(dv_p, dth)) / 12.0
-        dvf = C[k] @ dvb
-        dvf = dvf - 0.5 * dt * np.cross(U, dvf)
-        g_f = frame.gravity_f(pos[k] + 0.5 * dt * vel[k])
-        v_mid = vel[k] + 0.5 * (dvf + (g_f - 2.0 * np.cross(U, vel[k])) * dt)
-        vel[k + 1] = vel[k] + dvf + (g_f - 2.0 * np.cross(U, v_mid)) * dt
-        pos[k + 1] = pos[k] + 0.5 * dt * (vel[k] + vel[k + 1])
-        fsf[k] = dvf / dt
-        C[k + 1] = rotvec_to_dcm(-U * dt) @ C[k] @ rotvec_to_dcm(phi)
-        dth_p, dv_p = dth, dv
-    return NavSolution(np.asarray(imu.t, dtype=float), pos, vel, C, fsf)

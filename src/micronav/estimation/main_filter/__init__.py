@@ -64,8 +64,7 @@ Corrections: each scalar measurement (:mod:`.measurements.pseudorange` (plus the
 range bias, H = 1 on its slot), :mod:`.measurements.pseudorange_rate`,
 :mod:`.measurements.altimeter`, all behind the ``Linearized`` contract) is gated by its
 normalised innovation ``|nu| / sqrt(S) <= gate`` (rejections counted), then applied in Joseph
-form (:func:`micronav.estimation.correction.scalar_update`; the compiled twin in
-:mod:`micronav.estimation._kernels`). Before the pseudoranges of an epoch are used, the
+form (:mod:`micronav.estimation.kalman_update`). Before the pseudoranges of an epoch are used, the
 satellite fault detection and exclusion of :mod:`micronav.estimation.integrity` runs on
 their innovations (per-satellite CUSUM and range-bias tests, the epoch chi-square test with
 exclusion of the worst satellite, quarantine and re-admission); a rate is discarded across a
@@ -81,15 +80,15 @@ leave a non-finite state, and records everything it did in ``MainFilterResult.ev
 (:class:`~micronav.estimation.integrity.FilterEvents`; docs/robustness.md).
 
 Speed: the per-epoch work (the rows of every measurement, the FDE, the sequential updates,
-the feedback) and the covariance propagation are numba kernels
-(:mod:`micronav.estimation._kernels`), each with a numpy reference twin that
-``MainFilterConfig(use_numba=False)`` runs and the tests compare against. The loop over the
-nodes itself runs compiled too (:mod:`micronav.estimation._loop_kernel`): it hands a node back
-to the Python code of this module whenever the node needs it (an event to log, an FDE
+the feedback) and the covariance propagation are numba kernels (the measurement models' row
+kernels, :mod:`micronav.estimation.kalman_update`, :mod:`micronav.estimation.propagation`,
+:mod:`.correction_kernel`); their numpy oracles are test code (``tests/reference/``). The
+loop over the nodes itself runs compiled too (:mod:`.loop_kernel`): it hands a node back to
+the Python code of :class:`MainFilter` whenever the node needs it (an event to log, an FDE
 decision, a new satellite's slot, the clock's initialisation, a gravity refresh, an
 altimeter sample over a terrain that is not a :class:`~.terrain_grid.TerrainGrid`), and its
-results are bit-identical to the Python loop's (``fused_loop=False``;
-``tests/test_main_filter_fused.py``).
+results are bit-identical to a per-node loop over the same kernels
+(``tests/test_main_filter_fused.py``).
 
 Modules: :mod:`.config` (:class:`MainFilterConfig`), :mod:`.state` (:data:`LAYOUT`, the
 nav context, the counts), :mod:`.slots` (the range-bias slots), :mod:`.filter`

@@ -81,11 +81,7 @@ class MainFilterConfig:
     specific force and body rate over IMU samples the filter had to hold (missing or
     non-finite), which widens the velocity and attitude covariance by ``(sigma T)^2`` for a
     gap of length T; ``reset_pos_sigma_m``, ``reset_vel_sigma_mps`` the covariance a
-    ``gnss_reset`` widens position and velocity to. ``use_numba``: the compiled kernels of
-    :mod:`micronav.estimation._kernels` (False: their numpy references, for tests);
-    ``fused_loop``: with ``use_numba``, :func:`run_main_filter` walks its nodes in the
-    compiled loop of :mod:`micronav.estimation._loop_kernel` (bit-identical to the per-node
-    Python loop, which False selects).
+    ``gnss_reset`` widens position and velocity to.
     """
 
     accel_vrw: float
@@ -126,8 +122,6 @@ class MainFilterConfig:
     reset_pos_sigma_m: float = 100.0
     reset_vel_sigma_mps: float = 10.0
     pr_noise_corr_s: float = 0.25
-    use_numba: bool = True
-    fused_loop: bool = True
 
     def __post_init__(self):
         for f in fields(self):
@@ -145,8 +139,7 @@ class MainFilterConfig:
                 if int(v) != v or v < lowest:
                     raise ValueError(f"MainFilterConfig.{f.name} must be an integer >= {lowest}, got {v!r}")
                 object.__setattr__(self, f.name, int(v))
-            elif f.name in ("floor_elevation_scaling", "use_pseudorange_rate", "prr_clock_mean_rate", "use_numba",
-                            "fused_loop"):
+            elif f.name in ("floor_elevation_scaling", "use_pseudorange_rate", "prr_clock_mean_rate"):
                 object.__setattr__(self, f.name, bool(v))
             elif f.name.endswith("_tau") or f.name in ("gate_sigma", "range_bias_tau_s", "range_bias_retention_s"):
                 if not float(v) > 0.0:

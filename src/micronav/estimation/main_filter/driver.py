@@ -147,6 +147,15 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
     dropped; a correction that would leave a non-finite state or covariance is undone.
     Everything done is in ``result.events``.
     """
+    return _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock, accel_bias_b, gyro_bias_b,
+                MainFilter, _run_fused)
+
+
+def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock, accel_bias_b, gyro_bias_b,
+         filter_cls, walk) -> MainFilterResult:
+    """:func:`run_main_filter` with the filter class and the walk over the event nodes given
+    (``MainFilter`` and :func:`_run_fused`; the tests' per-node oracle passes its own,
+    ``tests/reference/estimation.py``)."""
     log = EventLog()
     san = sanitize_imu(imu)
     imu = san.imu
@@ -205,7 +214,7 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
 
     n_ch = gnss.prn.shape[1] if gnss is not None else 0
     slots = max(config.range_bias_slots, n_ch) if (config.range_bias_enabled and n_ch) else 0
-    flt = MainFilter(config, float(imu.t[0]), nav0, P0, accel_bias_b, gyro_bias_b, clock, terrain=terrain,
+    flt = filter_cls(config, float(imu.t[0]), nav0, P0, accel_bias_b, gyro_bias_b, clock, terrain=terrain,
                      range_bias_slots=slots)
     flt.events = log
     flt.epoch_interval_s = epoch_interval
@@ -270,25 +279,11 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
             ho_P[h] = flt.P[:n, :n]
             cnt["ho"] = h + 1
 
-    if config.use_numba and config.fused_loop and flt._structured:
-        _run_fused(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, gnss, (t_alt, h_alt, s_alt)
-                   if altimeter is not None else None, (pos, vel, Cs),
-                   (ep_node, ep_st, ep_x, ep_sig, ep_bias, ep_z, ep_bz), (ho_t, ho_pos, ho_vel, ho_C, ho_x, ho_P),
-                   cnt, correction_node, finish_correction, handover_node)
-    else:
-        j_prev = 0
-        for j in events:
-            if j > j_prev:
-                k0, k1 = nodes[j_prev], nodes[j]
-                nav = flt.predict(imu.slice(k0, k1), None if filled is None else filled[k0:k1])
-                local = nodes[j_prev + 1 : j + 1] - k0
-                pos[j_prev + 1 : j + 1] = nav.pos_f[local]
-                vel[j_prev + 1 : j + 1] = nav.vel_f[local]
-                Cs[j_prev + 1 : j + 1] = nav.C_f_b[local]
-                j_prev = j
-            if j in ev_gnss or j in ev_alt:
-                correction_node(j)
-            handover_node(j)
+    if not flt._structured:  # the compiled loop's propagation needs the block structure of LAYOUT
+        raise ValueError("the main filter's error dynamics lost the block structure of LAYOUT")
+    walk(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, gnss, (t_alt, h_alt, s_alt)
+         if altimeter is not None else None, (pos, vel, Cs), (ep_node, ep_st, ep_x, ep_sig, ep_bias, ep_z, ep_bz),
+         (ho_t, ho_pos, ho_vel, ho_C, ho_x, ho_P), cnt, correction_node, finish_correction, handover_node)
 
     ne = cnt["ep"]
     st = ep_st[:ne]
@@ -316,9 +311,10 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
 
 def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, gnss, alt, out_nav,
                out_ep, out_ho, cnt, correction_node, finish_correction, handover_node) -> None:
-    """Walk the events in :func:`micronav.estimation._loop_kernel.run_events`, doing in
-    Python the nodes it hands back (same results as the per-node loop of
-    :func:`run_main_filter`)."""
+    """Walk the events in :func:`.loop_kernel.run_events`, doing in Python the nodes it hands
+    back (the same arithmetic, in the same order, as a per-node loop over
+    :meth:`MainFilter.predict` and :meth:`MainFilter.correct`: bit-identical results,
+    ``tests/test_main_filter_fused.py``)."""
     cfg = flt.config
     mon = flt.monitor
     n_ev = len(events)

@@ -4,14 +4,13 @@ prediction, the corrections of one node through the fused kernel of
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import replace
 
 import numpy as np
 
 from micronav.core import earth
-from micronav.core.rotations import rotvec_to_dcm, skew
+from micronav.core.rotations import skew
 from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import C_LIGHT
 from micronav.estimation import _geo_kernels as GEO
@@ -175,10 +174,6 @@ class MainFilter(RangeBiasSlots):
         self._cols = kernel_columns(L)  # the row kernels' columns (measurements.base)
         self._lever_alt = np.asarray(config.lever_alt_b, dtype=float)
         self._slot_ch_cache = None  # (prn row, slot per channel) of the last epoch
-        self._empty_pr = (np.zeros(0), np.zeros((0, self.n)), np.zeros(0), np.zeros(0, dtype=np.int64),
-                          np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool))
-        self._empty_prr = (np.zeros(0), np.zeros((0, self.n)), np.zeros(0), np.zeros(0, dtype=np.int64),
-                           np.zeros(0, dtype=bool))
         z0, z3 = np.zeros(0), np.zeros((0, 3))
         self._no_obs = (np.zeros(0, dtype=np.int64), z3, z3, z0, z0, z0, z0, z0, z0, z0, z0, z0, np.zeros(0, dtype=bool),
                         np.zeros(0, dtype=np.int64))
@@ -188,14 +183,6 @@ class MainFilter(RangeBiasSlots):
         self._sky = None  # "none", "few", "ok": for the outage / partial-sky events
         self._sky_since = self.t
         self._structured = PG.structure_ok(F0, self._idx)
-        if config.use_numba:
-            self._update_rows = KU.sequential_update
-            self._propagate = functools.partial(PG.propagate_covariance, structured=self._structured)
-            self._epoch_update = KU.epoch_update
-        else:
-            self._update_rows = self._update_rows_reference
-            self._propagate = PG.propagate_covariance_reference
-            self._epoch_update = KU.epoch_update_reference
 
     # ------------------------------------------------------------------ prediction
     def _gravity(self) -> tuple[np.ndarray, np.ndarray]:
@@ -231,7 +218,7 @@ class MainFilter(RangeBiasSlots):
             decay = np.where(active, d, 1.0)
             qd_b = np.where(active, self._slot_sigma2 * (1.0 - d * d), 0.0)
             self.range_bias *= decay
-        if cfg.use_numba and self._structured:  # the kernels called directly (the arrays are known good)
+        if self._structured:  # the kernels called directly (the arrays are known good)
             dth_c = np.empty((n_inc, 3))
             dv_c = np.empty((n_inc, 3))
             PG._compensate_kernel(t, imu.dtheta_b, imu.dvel_b, self.t, self.ba, self.bg, inv_ta, inv_tg, dth_c, dv_c)
@@ -240,29 +227,30 @@ class MainFilter(RangeBiasSlots):
             n_st = -(-n_inc // cfg.imu_per_step)
             fsf, C_mid, dts, qq = np.empty((n_st, 3)), np.empty((n_st, 3, 3)), np.empty(n_st), np.empty(2)
             PG._step_inputs_kernel(t, nav.fsf_f, nav.C_f_b, dth_c, cfg.imu_per_step, g_e, cfg.gyro_sf_misalign,
-                                  cfg.accel_sf_misalign, cfg.sf_misalign_tau, fsf, C_mid, dts, qq)
+                                   cfg.accel_sf_misalign, cfg.sf_misalign_tau, fsf, C_mid, dts, qq)
             q_att, q_vel = qq[0], qq[1]
         else:
-            comp_fn = PG.compensate_increments if cfg.use_numba else PG.compensate_increments_reference
-            dth_c, dv_c = comp_fn(t, imu.dtheta_b, imu.dvel_b, self.t, self.ba, self.bg, inv_ta, inv_tg)
+            dth_c, dv_c = PG.compensate_increments(t, imu.dtheta_b, imu.dvel_b, self.t, self.ba, self.bg, inv_ta,
+                                                   inv_tg)
             nav = strapdown.integrate(_ECEF, strapdown.NavState(self.pos_e, self.vel_e, self.C_e_b),
                                       ImuSamples(t, dth_c, dv_c), self._prev)
-            steps_fn = PG.step_inputs if cfg.use_numba else PG.step_inputs_reference
-            fsf, C_mid, dts, q_att, q_vel = steps_fn(t, nav.fsf_f, nav.C_f_b, dth_c, cfg.imu_per_step, g_e,
-                                                     cfg.gyro_sf_misalign, cfg.accel_sf_misalign, cfg.sf_misalign_tau)
+            fsf, C_mid, dts, q_att, q_vel = PG.step_inputs(t, nav.fsf_f, nav.C_f_b, dth_c, cfg.imu_per_step, g_e,
+                                                           cfg.gyro_sf_misalign, cfg.accel_sf_misalign,
+                                                           cfg.sf_misalign_tau)
         if filled is not None and np.any(filled):  # held IMU samples: unknown change of the inputs
             gap = float(np.sum(np.diff(t)[np.asarray(filled, dtype=bool)]))
             ga, gg = cfg.imu_gap_accel_mps2 * gap, cfg.imu_gap_rate_radps * gap
             q_vel += ga * ga
             q_att += gg * gg
-        if cfg.use_numba and self._structured:
+        if self._structured:
             P = np.empty_like(self.P)
-            PG._propagate_struct_kernel(self.P, self._F0, grad, fsf, C_mid, dts, DT, self._q, q_vel, q_att,
-                                              decay, qd_b, P)
+            PG._propagate_struct_kernel(self.P, self._F0, grad, fsf, C_mid, dts, DT, self._q, q_vel, q_att, decay, qd_b,
+                                        P)
             self.P = P
         else:
-            self.P = self._propagate(self.P, self._F0, self._idx, grad, fsf, C_mid, dts, DT, self._q, q_vel, q_att,
-                                     None if not self.nb else decay, None if not self.nb else qd_b)
+            self.P = PG.propagate_covariance(self.P, self._F0, self._idx, grad, fsf, C_mid, dts, DT, self._q, q_vel,
+                                             q_att, None if not self.nb else decay, None if not self.nb else qd_b,
+                                             structured=False)
 
         self.pos_e = nav.pos_f[-1].copy()
         self.vel_e = nav.vel_f[-1].copy()
@@ -291,23 +279,6 @@ class MainFilter(RangeBiasSlots):
         return NavContext(self.pos_e + self.vel_e * dt, self.vel_e, self.C_e_b, self.omega_ib_b,
                           self.clock_bias + self.clock_drift * dt, self.clock_drift, self.alt_bias,
                           self.clock_bias_prev, interval)
-
-    @staticmethod
-    def _update_rows_reference(dx, P, H, y, R, gate_sigma):
-        dx2, P2, out = KU.sequential_update_reference(dx, P, H, y, R, gate_sigma)
-        dx[:] = dx2
-        P[:] = P2
-        return out
-
-    def _sequential(self, y, H, R) -> tuple[int, int, float]:
-        """Gated sequential scalar updates of rows (y, H, R); returns (used, rejected, nis).
-        ``H`` may have the core's columns only (:data:`LAYOUT`) or all ``n``."""
-        H = np.asarray(H, dtype=float)
-        if H.shape[1] != self.n:
-            H = np.hstack([H, np.zeros((H.shape[0], self.n - H.shape[1]))])
-        flag, _, _, nis = self._update_rows(self.dx, self.P, H, np.asarray(y, dtype=float),
-                                            np.asarray(R, dtype=float), self.config.gate_sigma)
-        return int(np.sum(flag == KU.USED)), int(np.sum(flag != KU.USED)), nis
 
     def _initialize_clock(self, ctx: NavContext, obs: GnssObservations, k: int) -> None:
         """Clock bias and drift from the median residuals of the epoch at the current state."""
@@ -349,55 +320,6 @@ class MainFilter(RangeBiasSlots):
         self._sky = state
         self._sky_since = t
 
-    def _slip_filter(self, obs: GnssObservations, k: int, t: float) -> np.ndarray:
-        """Keep mask (S,) of the rates of epoch ``k``: a carrier-derived rate (carrier phase
-        present) whose lock count restarted (0, or not above the previous epoch's on the same
-        satellite) spans a cycle slip or a re-acquisition and is discarded (``cycle_slip``
-        when the carrier was tracked at the previous epoch)."""
-        prn = obs.prn[k]
-        phase = np.isfinite(obs.carrier_phase_cyc[k]) & (prn >= 0)
-        lock = obs.lock_count[k]
-        prev = self._ch_prev
-        if prev is not None and len(prev[0]) == len(prn) and self._t_prev_epoch is not None \
-                and abs(prev[3] - self._t_prev_epoch) < 1e-9:
-            same = phase & prev[1] & (prev[0] == prn)
-            slip = same & ((lock == 0) | (lock <= prev[2]))
-        else:
-            slip = np.zeros(len(prn), dtype=bool)
-        keep = ~(phase & ((lock == 0) | slip))
-        self._ch_prev = (prn.copy(), phase, lock.copy(), t)
-        for c in np.flatnonzero(slip):
-            self.events.add(t, "cycle_slip", f"PRN {int(prn[c])}: lock count {int(prev[2][c])} -> {int(lock[c])}; "
-                                             f"rate across the slip discarded")
-        return keep
-
-    def _pr_rows(self, ctx, obs, k):
-        """(y, H, R, channel) of the usable pseudoranges, H with all ``n`` columns."""
-        c = self.config
-        if c.use_numba:
-            return pr_meas.pseudorange_rows(ctx, obs, k, self._lever_gnss, c.pr_floor_m, c.floor_elevation_scaling,
-                                             c.elevation_mask_rad, self._cols, self.n, self._pr_infl)
-        b = self.pseudorange.linearize_epoch(ctx, obs, k)
-        if b is None:
-            return np.empty(0), np.empty((0, self.n)), np.empty(0), np.empty(0, dtype=int)
-        H = np.zeros((len(b), self.n))
-        H[:, : LAYOUT.n] = b.H
-        return b.y, H, b.R, b.channel
-
-    def _prr_rows(self, ctx, obs, k):
-        """(y, H, R, channel) of the usable pseudorange rates."""
-        c = self.config
-        if c.use_numba:
-            return prr_meas.pseudorange_rate_rows(ctx, obs, k, self._lever_gnss, c.prr_floor_mps,
-                                                  c.floor_elevation_scaling, c.elevation_mask_rad,
-                                                  c.prr_clock_mean_rate, self._cols, self.n)
-        b = self.pseudorange_rate.linearize_epoch(ctx, obs, k)
-        if b is None:
-            return np.empty(0), np.empty((0, self.n)), np.empty(0), np.empty(0, dtype=int)
-        H = np.zeros((len(b), self.n))
-        H[:, : LAYOUT.n] = b.H
-        return b.y, H, b.R, b.channel
-
     def update_gnss(self, k: int, obs: GnssObservations) -> UpdateStats:
         """Sequential gated updates with the pseudoranges, then the pseudorange rates, of
         epoch ``k`` of ``obs`` (no feedback yet), after the satellite FDE
@@ -408,20 +330,6 @@ class MainFilter(RangeBiasSlots):
         """Gated scalar update with one altimeter sample (height above terrain, its sigma)."""
         return self.correct(alt=((height_m, sigma_m, t_meas),))
 
-    def _alt_rows(self, alt) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rows ``(y, H (ma, LAYOUT.n), R)`` of altimeter samples ``(height_m, sigma_m, t_meas)``."""
-        if not alt:
-            return _EMPTY_ROWS
-        if self.altimeter is None:
-            raise ValueError("altimeter update needs a terrain: MainFilter(..., terrain=callable(lat, lon))")
-        rows = [self.altimeter.linearize(AltimeterContext(self.context(tm), h, s)) for h, s, tm in alt]
-        rows = [r for r in rows if r is not None]
-        if not rows:
-            return _EMPTY_ROWS
-        if len(rows) == 1:
-            return np.array([rows[0].y]), rows[0].H[None, :], np.array([rows[0].R])
-        return (np.array([r.y for r in rows]), np.array([r.H for r in rows]), np.array([r.R for r in rows]))
-
     def correct(self, obs: GnssObservations | None = None, epochs=(), alt=()) -> UpdateStats:
         """Every correction at the current node (no feedback yet): for each receiver epoch
         ``k`` in ``epochs`` of ``obs`` its pseudoranges then its rates, after the satellite FDE
@@ -431,21 +339,13 @@ class MainFilter(RangeBiasSlots):
         alt = tuple(alt)
         if alt and self.altimeter is None:
             raise ValueError("altimeter update needs a terrain: MainFilter(..., terrain=callable(lat, lon))")
-        if self.config.use_numba:
-            if not epochs:
-                return self._node_fast(None, -1, alt)
-            if len(epochs) == 1:
-                return self._node_fast(obs, int(epochs[0]), alt)
-            stats = UpdateStats()
-            for i, k in enumerate(epochs):
-                stats = stats.plus(self._node_fast(obs, int(k), alt if i == len(epochs) - 1 else ()))
-            return stats
-        alt_rows = self._alt_rows(alt)
         if not epochs:
-            return self._epoch(None, -1, alt_rows)
+            return self._node_fast(None, -1, alt)
+        if len(epochs) == 1:
+            return self._node_fast(obs, int(epochs[0]), alt)
         stats = UpdateStats()
         for i, k in enumerate(epochs):
-            stats = stats.plus(self._epoch(obs, int(k), alt_rows if i == len(epochs) - 1 else _EMPTY_ROWS))
+            stats = stats.plus(self._node_fast(obs, int(k), alt if i == len(epochs) - 1 else ()))
         return stats
 
     def _node_fast(self, obs, k: int, alt) -> UpdateStats:
@@ -553,7 +453,7 @@ class MainFilter(RangeBiasSlots):
     def _node_post(self, obs, k, t, status, interval, tp, prn, slot_ch, quar_ch, flag_ch, z_ch, bz_ch, slip_ch, st,
                    info, pp, pph, pl) -> UpdateStats:
         """What :meth:`_node_fast` does after the fused kernel for a receiver epoch (also the
-        compiled loop's hand-back, :mod:`~micronav.estimation._loop_kernel`): the epoch's
+        compiled loop's hand-back, :mod:`.loop_kernel`): the epoch's
         records, the events, the FDE bookkeeping, the sky state."""
         cfg = self.config
         mon = self.monitor
@@ -604,94 +504,6 @@ class MainFilter(RangeBiasSlots):
         else:
             self._rejected_run = 0
 
-    def _epoch(self, obs, k, alt_rows) -> UpdateStats:
-        L = LAYOUT
-        n = self.n
-        mon = self.monitor
-        if obs is None:
-            y, H, R, prns, slots, quar = self._empty_pr
-            yr, Hr, Rr, prr_row, prr_ok = self._empty_prr
-            t = self.t
-        else:
-            t = float(obs.t[k])
-            mode = int(obs.mode[k])
-            if self._mode_prev is not None and mode != self._mode_prev:
-                self.events.add(t, "receiver_mode", f"{self._mode_prev} -> {mode}")
-            self._mode_prev = mode
-            ctx = self.context(t)
-            if not self.clock_initialized:
-                self._initialize_clock(ctx, obs, k)
-            slip_keep = self._slip_filter(obs, k, t)
-            if self.nb and t >= self._next_retire:
-                self._retire_slots(t)
-                self._next_retire = t + 1.0
-            y, H, R, ch = self._pr_rows(ctx, obs, k)
-            prns = obs.prn[k, ch]
-            slots = np.full(len(y), -1, dtype=np.int64)
-            if self.nb:
-                slot_ch = self._slot_channels(obs.prn[k], obs.elevation[k], t)
-                self._touch_slots(slot_ch, obs.elevation[k], t)
-                slots = slot_ch[ch]
-                if not np.all(slots >= 0):  # no slot for it (more satellites than slots): not used
-                    keep = slots >= 0
-                    y, H, R, ch, prns, slots = y[keep], H[keep], R[keep], ch[keep], prns[keep], slots[keep]
-                if len(y):
-                    y = y + self.range_bias[slots]
-                    H[np.arange(len(y)), L.n + slots] = 1.0
-            quar = mon.excluded(prns) if mon is not None and mon.any_excluded else np.zeros(len(y), dtype=bool)
-            self._epoch_bias = (ch, slots)
-            yr, Hr, Rr, prr_row, prr_ok = self._empty_prr
-            if self.config.use_pseudorange_rate and len(y):
-                yr, Hr, Rr, chr_ = self._prr_rows(ctx, obs, k)
-                pos = np.full(obs.prn.shape[1], -1, dtype=np.int64)
-                pos[ch] = np.arange(len(ch))
-                prr_row = pos[chr_]
-                prr_ok = slip_keep[chr_]
-        g_pos, g_neg = (mon.g_pos, mon.g_neg) if mon is not None else (_NO_CUSUM, _NO_CUSUM)
-        status, flag, z, bz, prr_flag, alt_flag, st = self._epoch_update(
-            self.P, self.dx, y, H, R, prns, slots, L.n, self.range_bias, self._slot_sigma2, quar, yr, Hr, Rr, prr_row,
-            prr_ok, alt_rows[0], alt_rows[1], alt_rows[2], self.config.gate_sigma, self.config.min_satellites,
-            self.config.fde, self._chi2, g_pos, g_neg)
-        if obs is None:
-            return _stats(st)
-        zc = np.full(obs.prn.shape[1], np.nan)
-        bzc = zc.copy()
-        zc[ch] = z
-        bzc[ch] = bz
-        self._epoch_z = (zc, bzc)
-        # ---- integrity bookkeeping
-        if mon is not None and len(y) and (status != KU.EPOCH_OK or self._rejected_run or quar.any()
-                                           or (flag == KU.ALARMED).any()):
-            cfg = self.config.fde
-            for i in np.flatnonzero(flag == KU.ALARMED):
-                prn = int(prns[i])
-                detail = mon.alarm_detail(prn, float(z[i]), float(bz[i]))
-                mon.start_quarantine(prn, t)
-                if self.nb:
-                    self._reset_slot(int(slots[i]), float(self._slot_sigma2[slots[i]]))
-                self.events.add(t, "satellite_fault", f"{detail}; excluded for {cfg.quarantine_s:g} s")
-            qi = np.flatnonzero(quar)
-            if qi.size:
-                for i, detail in mon.probation(prns[qi], z[qi], t):
-                    self.events.add(t, "satellite_readmitted", detail)
-            if status == KU.EPOCH_REJECTED:
-                self._rejected_run += 1
-                if self._rejected_run == 1:
-                    self.events.add(t, "gnss_epoch_rejected", f"chi2 {st[KU.ST_T]:.1f} of "
-                                    f"{int(np.sum(~quar))} satellites too large after {cfg.max_exclusions} exclusions")
-                if self._rejected_run >= cfg.reset_after:
-                    self._gnss_reset(t)
-            else:
-                self._rejected_run = 0
-        n_pr = int(st[KU.ST_PR_USED] + st[KU.ST_PR_REJ]) if status == KU.EPOCH_OK else 0
-        self._sky_event(t, n_pr)
-        out = _stats(st)
-        if self.config.use_pseudorange_rate and status == KU.EPOCH_OK and not len(yr) \
-                and self._t_prev_epoch is not None and self.config.prr_clock_mean_rate and ctx.rate_interval_s is None:
-            out = out._replace(prr_discarded=int(np.sum(self.pseudorange_rate.usable(obs, k))))
-        self._capture_clock(t)
-        return out
-
     def _gnss_reset(self, t: float) -> None:
         """After ``reset_after`` rejected epochs in a row: the clock and the position and
         velocity are widened to the reset sigmas (their correlations dropped), so that the
@@ -707,17 +519,6 @@ class MainFilter(RangeBiasSlots):
                                           f"clock covariance widened")
         self._rejected_run = 0
 
-    def _capture_clock(self, t_epoch: float) -> None:
-        """Start the delayed clock state at this epoch: clock_bias_prev := clock_bias (estimate,
-        pending error estimate and covariance row), so the next epoch's rates see this one."""
-        L = LAYOUT
-        b, bp = L.clock_bias, L.clock_bias_prev
-        self.clock_bias_prev = self.clock_bias + self.clock_drift * (t_epoch - self.t)
-        self.dx[bp] = self.dx[b]
-        self.P[bp, :] = self.P[b, :]
-        self.P[:, bp] = self.P[:, b]
-        self._t_prev_epoch = t_epoch
-
     def feedback(self) -> None:
         """Closed loop: apply the error estimate to the nav state, biases, clock and range
         biases; reset it.
@@ -725,24 +526,8 @@ class MainFilter(RangeBiasSlots):
         ``C = exp([phi x]) C_hat`` inverts ``C_hat = (I - [phi x]) C``. The covariance is kept
         as it is: the reset's Jacobian differs from I by [dphi x] / 2 (second order).
         """
-        if self.config.use_numba:
-            KU._feedback_kernel(self.pos_e, self.vel_e, self.C_e_b, self.ba, self.bg, self.omega_ib_b, self._sc,
-                                      self.range_bias, self.dx, self._cols)
-            return
-        dx = self.dx
-        if not np.any(dx):
-            return
-        L = LAYOUT
-        self.pos_e = self.pos_e - dx[L.pos]
-        self.vel_e = self.vel_e - dx[L.vel]
-        self.C_e_b = rotvec_to_dcm(dx[L.att]) @ self.C_e_b
-        self.ba = self.ba - dx[L.ba]
-        self.bg = self.bg - dx[L.bg]
-        self.omega_ib_b = self.omega_ib_b + dx[L.bg]
-        self._sc = self._sc - dx[L.clock_bias.start : L.alt_bias.stop]
-        if self.nb:
-            self.range_bias = self.range_bias - dx[L.n:]
-        self.dx = np.zeros(self.n)
+        KU._feedback_kernel(self.pos_e, self.vel_e, self.C_e_b, self.ba, self.bg, self.omega_ib_b, self._sc,
+                            self.range_bias, self.dx, self._cols)
 
     def checkpoint(self) -> tuple:
         """What :meth:`restore` needs to undo a correction (the state before it)."""

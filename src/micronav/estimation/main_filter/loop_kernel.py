@@ -4,7 +4,7 @@
 (GNSS epochs, altimeter samples, handovers): predict to the node, correct, feed back, store.
 Done in Python, each 10 Hz node costs ~130 us of interpreter work around ~70 us of compiled
 kernels. :func:`run_events` does the same sequence with the same kernels
-(:mod:`micronav.estimation._kernels`, :func:`micronav.estimation.strapdown._strapdown_kernel`)
+(:mod:`micronav.estimation.propagation`, :mod:`.correction_kernel`, :func:`micronav.estimation.strapdown._strapdown_kernel`)
 for as many consecutive nodes as it can, and hands a node back to Python (the exit codes
 below) when it needs what only the Python side does: an event to log, a satellite to
 quarantine or re-admit, a range-bias slot to assign or retire, the clock to initialise, the

@@ -62,14 +62,6 @@ class RangeBiasSlots:
         self._slot_ch_cache = (prn_row.copy(), out)
         return out
 
-    def _touch_slots(self, slot_ch: np.ndarray, el_row: np.ndarray, t: float) -> None:
-        """The slots of this epoch's satellites: sigma from the current elevation, seen now
-        (the numpy twin of what the fused kernel does)."""
-        has = slot_ch >= 0
-        if np.any(has):
-            self._slot_sigma2[slot_ch[has]] = self.config.range_bias_sigma(el_row[has]) ** 2
-            self._slot_seen[slot_ch[has]] = t
-
     def _retire_slots(self, t: float) -> None:
         """Free the slots of satellites not seen for ``range_bias_retention_s``."""
         old = (self.slot_prn >= 0) & (t - self._slot_seen > self.config.range_bias_retention_s)
