@@ -314,3 +314,19 @@ def test_version_4_and_wrong_type_refused(tmp_path):
         read_obs(_write(tmp_path, "v4.10o", v4))
     with pytest.raises(RinexError, match=r"file type 'O' in column 21: expected 'N'"):
         read_nav(WILD / "demo.10o")
+
+
+def test_gps_reader_refuses_a_file_without_gps(tmp_path):
+    src = _demo()
+    h = _hdr_end(src)
+    # the second epoch's GLONASS satellites only: R19 R23 R11 (records 2, 5 and 8)
+    ep = " 10  3  5  0  0 30.0000000  0  3R19R23R11"
+    second = h + 3 + 14 * 2
+    recs = src[second + 1 :]
+    body = [ln for k in (1, 4, 7) for ln in recs[2 * k : 2 * k + 2]]
+    p = _write(tmp_path, "glo.10o", src[:second] + [ep] + body)
+    assert read_obs_mixed(p).systems == ("G", "R", "S")  # the first epoch still has GPS
+    p = _write(tmp_path, "glo_only.10o", src[: h + 1] + [ep] + body)
+    assert read_obs_mixed(p).sv == ("R11", "R19", "R23")
+    with pytest.raises(RinexError, match=r"glo_only\.10o: no GPS satellites \(systems R\)"):
+        read_obs(p)

@@ -795,7 +795,11 @@ def read_obs_mixed(path) -> MixedObs:
 def read_obs(path) -> ObsData:
     """The GPS observations of a RINEX 2.xx or 3.0x file (:meth:`MixedObs.gps`).
 
-    Other systems are read (and checked) but not returned. Raises :class:`RinexError` with
-    file, line and field on a malformed file.
+    Other systems are read (and checked) but not returned; a file without GPS satellites is
+    refused. Raises :class:`RinexError` with file, line and field on a malformed file.
     """
-    return read_obs_mixed(path).gps()
+    mixed = read_obs_mixed(path)
+    if not any(s[0] == "G" for s in mixed.sv):
+        raise RinexError(path, None, f"no GPS satellites (systems {' '.join(mixed.systems) or 'none'}): expected "
+                         "GPS observations (read_obs_mixed reads every system)")
+    return mixed.gps()
