@@ -32,6 +32,7 @@ from micronav.simulation import trajectory as tj
 from micronav.simulation.gnss_receiver import _SatTable
 from reference import estimation as est_oracle
 from reference import gnss_receiver as gnss_oracle
+from reference import simulation as sim_oracle
 
 RTOL = 4e-15  # a few ulps
 
@@ -142,7 +143,7 @@ def test_fast_truth_state_matches_numpy_state(busy_plan):
         _same(fast[k], ref[k])
     y = np.array([1e-5, -2e-5, 30.0])
     for t in (0.0, 5.0, dur / 2):
-        _same(pos._rhs(t, y), pos._rhs_reference(t, y))
+        _same(pos._rhs(t, y), sim_oracle.geodetic_rhs(pos, t, y))
 
 
 def test_generate_trajectory_matches_the_numpy_path(busy_plan, monkeypatch):
@@ -190,12 +191,28 @@ def test_smooth_processes_match_numpy(k):
     rng = np.random.default_rng(k)
     proc = ge.SmoothProcess.draw(rng, (4, 3), np.array([0.3, 0.8, 0.5]), 7200.0, n_terms=k)
     t = np.linspace(0.0, 3000.0, 257)
-    _same(proc.value(t), proc.value_reference(t))
-    _same(proc.rate(t), proc.rate_reference(t))
+    _same(proc.value(t), sim_oracle.smooth_process_value(proc, t))
+    _same(proc.rate(t), sim_oracle.smooth_process_rate(proc, t))
     field = ge.SmoothField.draw(rng, 0.3, 1e6, 7200.0, n_terms=k)
     pos = 2.6e7 * rng.standard_normal((50, 7, 3))
     tt = rng.uniform(0.0, 3600.0, (50, 1))
-    _same(field.value(pos, tt), field.value_reference(pos, tt))
+    _same(field.value(pos, tt), sim_oracle.smooth_field_value(field, pos, tt))
+    # any shape of t goes through the kernel (a scalar, a grid)
+    for tq in (np.float64(1234.5), t.reshape(1, -1)[:, :12].reshape(3, 4)):
+        _same(proc.value(tq), sim_oracle.smooth_process_value(proc, tq))
+        _same(proc.rate(tq), sim_oracle.smooth_process_rate(proc, tq))
+        assert proc.value(tq).shape == np.shape(tq) + (4, 3)
+
+
+def test_smooth_errors_refuse_what_the_kernels_cannot_do():
+    rng = np.random.default_rng(3)
+    with pytest.raises(ValueError, match="n_terms must be 1 ... 128"):
+        ge.SmoothProcess.draw(rng, 3, 1.0, 10.0, n_terms=129)
+    with pytest.raises(ValueError, match="n_terms must be 1 ... 128"):
+        ge.SmoothField.draw(rng, 1.0, 1e5, 10.0, n_terms=0)
+    field = ge.SmoothField.draw(rng, 1.0, 1e5, 10.0)
+    with pytest.raises(ValueError, match=r"pos must be \(\.\.\., 3\)"):
+        field.value(np.zeros((4, 2)), 0.0)
 
 
 def test_satellite_table_kernel_matches_numpy():
@@ -223,7 +240,7 @@ def test_tracking_state_machine_kernel_matches_numpy():
     cfg = jamming.TrackingConfig()
     for dt in (0.1, 0.05):
         np.testing.assert_array_equal(gnss_oracle.track_channels_of(cn0, ok, new, dt, cfg),
-                                      jamming.track_channels_reference(cn0, ok, new, dt, cfg))
+                                      sim_oracle.track_channels(cn0, ok, new, dt, cfg))
 
 
 # ------------------------------------------------------------------------------- sessions
@@ -404,7 +421,7 @@ def test_kepler_kernel_stops_on_the_twelfth_iterate():
                                            (5, 2, 3.0), (4, 100, 0.0)])
 def test_gauss_markov_kernel_matches_lfilter(shape, n, tau):
     a = ge.gauss_markov_unit(np.random.default_rng(15), n, shape, tau, 0.1)
-    _same(a, ge.gauss_markov_unit_reference(np.random.default_rng(15), n, shape, tau, 0.1))
+    _same(a, sim_oracle.gauss_markov_unit(np.random.default_rng(15), n, shape, tau, 0.1))
     stream = ge.GaussMarkovStream(np.random.default_rng(15), shape, tau, 0.1)
     parts = [stream.next(min(333, n - i)) for i in range(0, n, 333)]
     _same(np.concatenate(parts), a)
@@ -419,7 +436,7 @@ def test_tracking_kernel_matches_the_numpy_state_machine_in_blocks():
     new = rng.random((m, s)) < 0.002
     cfg = jamming.TrackingConfig()
     for dt in (0.1, 0.05):
-        ref = jamming.track_channels_reference(cn0, ok, new, dt, cfg)
+        ref = sim_oracle.track_channels(cn0, ok, new, dt, cfg)
         np.testing.assert_array_equal(jamming.track_channels(cn0, ok, new, dt, cfg), ref)
         tracker = jamming.ChannelTracker(s, dt, cfg)
         blocks = [tracker.step(cn0[i:i + 333], ok[i:i + 333], new[i:i + 333]) for i in range(0, m, 333)]
@@ -433,7 +450,7 @@ def test_smooth_process_where_matches_value():
     where = rng.random((t.size, 6)) < 0.4
     for rate in (False, True):
         a = proc.rate(t, where=where) if rate else proc.value(t, where=where)
-        b = proc.rate_reference(t) if rate else proc.value_reference(t)
+        b = sim_oracle.smooth_process_rate(proc, t) if rate else sim_oracle.smooth_process_value(proc, t)
         _same(a[where], b[where])
         assert np.all(a[~where] == 0.0)
 
@@ -661,11 +678,11 @@ def test_imu_gauss_markov_kernel_matches_lfilter():
     for x0, sigma, tau in (([1e-4, -2e-4, 5e-5], 3e-4, 300.0), ([0.0, 0.0, 0.0], 1e-6, 0.3), ([1.0, -1.0, 0.5], 0.0,
                                                                                               30.0)):
         got = imu_sim._gauss_markov_path(np.array(x0), sigma, tau, dt, np.random.default_rng(31))
-        ref = imu_sim._gauss_markov_path_reference(np.array(x0), sigma, tau, dt, np.random.default_rng(31))
+        ref = sim_oracle.gauss_markov_path(np.array(x0), sigma, tau, dt, np.random.default_rng(31))
         _same(got, ref)
     uneven = dt + np.random.default_rng(32).uniform(0.0, 1e-4, dt.size)  # the loop path: no kernel
     _same(imu_sim._gauss_markov_path(np.ones(3), 1e-3, 3.0, uneven, np.random.default_rng(33)),
-          imu_sim._gauss_markov_path_reference(np.ones(3), 1e-3, 3.0, uneven, np.random.default_rng(33)))
+          sim_oracle.gauss_markov_path(np.ones(3), 1e-3, 3.0, uneven, np.random.default_rng(33)))
 
 
 @pytest.mark.parametrize("block", [1000, 16384])

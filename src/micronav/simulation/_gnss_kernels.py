@@ -5,7 +5,7 @@ epochs (a few hundred: the working arrays stay in the cache, memory and time sta
 the flight length). Each kernel here repeats, operation for operation, numpy code that stays
 in the public modules as the reference (``gnss_receiver._simulate_reference`` and the
 helpers it calls, ``gnss_errors.gauss_markov_unit_reference``,
-``jamming.track_channels_reference``) and is compared with it in the tests, so the results
+the numpy oracle in tests/reference/simulation.py) and is compared with it in the tests, so the results
 are the same bit for bit on the machines we use (:mod:`micronav._numba`: no fused
 multiply-adds, einsum's lane order, numpy's pairwise sum; ``sin``, ``cos``, ``sqrt`` and
 ``fmod`` of libm and numpy agree). Functions numpy takes from SVML (``arctan2``, ``hypot``,
@@ -77,7 +77,7 @@ def gather_columns(src, p, out):
 @njit(cache=True)
 def track_channels(c, carrier_ok, new_sat, dll, pll, dll_good, pll_good, n_code, n_carr, first, state, run_code,
                    run_carr, out):
-    """jamming.track_channels_reference (the per-channel mode state machine) over the rows of
+    """The tracking state machine (the per-channel mode state machine) over the rows of
     ``c`` (the C/N0 with NaN as -inf; thresholds as there), resumable: ``state``,
     ``run_code``, ``run_carr`` (S,) carry the machine from the previous block and are left
     at its end; ``first`` starts it as at the first epoch of the run."""

@@ -308,7 +308,7 @@ def gauss_markov_unit(rng: np.random.Generator, n: int, shape, tau: float, dt: f
     Exact discretisation (:func:`micronav.core.sensor_spec.gauss_markov_discrete`); the
     paths start in the stationary distribution. ``tau <= 0`` gives white noise. The
     recursion is a numba kernel, in place on the draws (the operations of
-    :func:`gauss_markov_unit_reference`: equal bit for bit).
+    the oracle in tests/reference/simulation.py).
     """
     shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else (int(shape),)
     z = rng.standard_normal((n,) + shape)
@@ -346,23 +346,10 @@ class GaussMarkovStream:
         return z
 
 
-def gauss_markov_unit_reference(rng: np.random.Generator, n: int, shape, tau: float, dt: float) -> np.ndarray:
-    """:func:`gauss_markov_unit` in plain numpy and scipy (the reference of the kernel)."""
-    shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else (int(shape),)
-    z = rng.standard_normal((n,) + shape)
-    if tau <= 0.0:
-        return z
-    phi, q = gauss_markov_discrete(1.0, tau, dt)
-    phi = float(phi)
-    drive = math.sqrt(float(q)) * z[1:]
-    x0 = z[0]
-    out = np.empty_like(z)
-    out[0] = x0
-    if n > 1:
-        from scipy.signal import lfilter  # deferred: scipy.signal costs ~1 s of import, the reference only
 
-        out[1:], _ = lfilter([1.0], [1.0, -phi], drive, axis=0, zi=(phi * x0)[None, ...])
-    return out
+#: the most terms of a random Fourier series: the kernels repeat numpy's pairwise sum, whose
+#: unrolled block is 128 terms (the series here have 16)
+_MAX_TERMS = 128
 
 
 @dataclass(frozen=True)
@@ -382,6 +369,8 @@ class SmoothProcess:
     @staticmethod
     def draw(rng: np.random.Generator, shape, sigma, tau: float, n_terms: int = 16) -> "SmoothProcess":
         """Draw processes of the given ``shape``, std ``sigma`` and correlation time ``tau`` (s)."""
+        if not 1 <= n_terms <= _MAX_TERMS:
+            raise ValueError(f"n_terms must be 1 ... {_MAX_TERMS}, got {n_terms}")
         shape = tuple(np.atleast_1d(shape)) if np.ndim(shape) else (int(shape),)
         omega = rng.standard_normal(shape + (n_terms,)) / tau
         phase = rng.uniform(0.0, 2.0 * math.pi, shape + (n_terms,))
@@ -391,15 +380,16 @@ class SmoothProcess:
         return self.sigma * math.sqrt(2.0 / self.omega.shape[-1])
 
     def _fast(self, t, rate: bool):
-        """value / rate by a numba kernel (same operations, numpy's pairwise sum), or None."""
+        """value / rate at times ``t`` of any shape by a numba kernel (numpy's pairwise sum
+        over the terms, which it repeats for at most 128 terms)."""
         t = np.asarray(t, dtype=float)
         k_n = self.omega.shape[-1]
-        if t.ndim != 1 or k_n > 128:
-            return None
+        if k_n > _MAX_TERMS:
+            raise ValueError(f"a smooth process has at most {_MAX_TERMS} terms, got {k_n}")
         shape = self.omega.shape[:-1]
         amp = np.broadcast_to(np.asarray(self._amp(), dtype=float), shape).reshape(-1)
         out = np.empty((t.size, amp.size))
-        _nb.smooth_process(t, np.ascontiguousarray(self.omega.reshape(-1, k_n), dtype=float),
+        _nb.smooth_process(np.ascontiguousarray(t.reshape(-1)), np.ascontiguousarray(self.omega.reshape(-1, k_n), dtype=float),
                            np.ascontiguousarray(self.phase.reshape(-1, k_n), dtype=float),
                            np.ascontiguousarray(amp), rate, out)
         return out.reshape(t.shape + shape)
@@ -427,27 +417,13 @@ class SmoothProcess:
         only there (0 elsewhere)."""
         if where is not None:
             return self._where(t, where, False)
-        out = self._fast(t, False)
-        return self.value_reference(t) if out is None else out
+        return self._fast(t, False)
 
     def rate(self, t, where=None) -> np.ndarray:
         """Time derivatives at ``t`` -> (T, *shape); ``where`` as for :meth:`value`."""
         if where is not None:
             return self._where(t, where, True)
-        out = self._fast(t, True)
-        return self.rate_reference(t) if out is None else out
-
-    def value_reference(self, t) -> np.ndarray:
-        """:meth:`value` in plain numpy (the reference of the kernel)."""
-        t = np.asarray(t, dtype=float)
-        arg = t.reshape(t.shape + (1,) * self.omega.ndim) * self.omega + self.phase
-        return self._amp() * np.cos(arg).sum(axis=-1)
-
-    def rate_reference(self, t) -> np.ndarray:
-        """:meth:`rate` in plain numpy (the reference of the kernel)."""
-        t = np.asarray(t, dtype=float)
-        arg = t.reshape(t.shape + (1,) * self.omega.ndim) * self.omega + self.phase
-        return -self._amp() * (self.omega * np.sin(arg)).sum(axis=-1)
+        return self._fast(t, True)
 
     def select(self, index) -> "SmoothProcess":
         """The processes ``index`` (a fancy index on the leading axes)."""
@@ -470,6 +446,8 @@ class SmoothField:
 
     @staticmethod
     def draw(rng: np.random.Generator, sigma: float, length_m: float, tau: float, n_terms: int = 16) -> "SmoothField":
+        if not 1 <= n_terms <= _MAX_TERMS:
+            raise ValueError(f"n_terms must be 1 ... {_MAX_TERMS}, got {n_terms}")
         k = rng.standard_normal((n_terms, 3)) / length_m
         omega = rng.standard_normal(n_terms) / tau
         phase = rng.uniform(0.0, 2.0 * math.pi, n_terms)
@@ -478,11 +456,13 @@ class SmoothField:
     def value(self, pos, t) -> np.ndarray:
         """Field at positions ``pos`` (..., 3) and times ``t`` broadcastable to ``pos[..., 0]``.
 
-        A numba kernel (same operations as :meth:`value_reference`: equal bit for bit)."""
+        A numba kernel (its numpy oracle is in tests/reference/simulation.py)."""
         pos = np.asarray(pos, dtype=float)
         t = np.asarray(t, dtype=float)
-        if pos.shape[-1:] != (3,) or len(self.omega) > 128:
-            return self.value_reference(pos, t)
+        if pos.shape[-1:] != (3,):
+            raise ValueError(f"pos must be (..., 3) ECEF positions, got shape {pos.shape}")
+        if len(self.omega) > _MAX_TERMS:
+            raise ValueError(f"a smooth field has at most {_MAX_TERMS} terms, got {len(self.omega)}")
         shape = pos.shape[:-1]
         tb = np.broadcast_to(t, shape)
         out = np.empty(int(np.prod(shape)))
@@ -491,13 +471,6 @@ class SmoothField:
                          np.ascontiguousarray(self.phase, dtype=float), self.sigma * math.sqrt(2.0 / len(self.omega)),
                          out)
         return out.reshape(shape)
-
-    def value_reference(self, pos, t) -> np.ndarray:
-        """:meth:`value` in plain numpy (the reference of the kernel)."""
-        pos = np.asarray(pos, dtype=float)
-        t = np.asarray(t, dtype=float)
-        arg = pos @ self.k.T + t[..., None] * self.omega + self.phase
-        return self.sigma * math.sqrt(2.0 / len(self.omega)) * np.cos(arg).sum(axis=-1)
 
 
 # --------------------------------------------------------------------------------------------

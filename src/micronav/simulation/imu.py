@@ -465,7 +465,7 @@ def _gauss_markov_path(x0, sigma, tau, dt, rng):
     """States (N+1, 3) at the boundaries: x[0] = x0, x[k+1] = phi_k x[k] + sqrt(q_k) n_k.
 
     Uniform steps: the draws go straight into the result and :func:`_nb.gm_recursion` runs
-    scipy's ``lfilter`` recursion in place (:func:`_gauss_markov_path_reference`: the same
+    scipy's ``lfilter`` recursion in place (the oracle in tests/reference/simulation.py: the same
     numbers bit for bit)."""
     n = len(dt)
     x0 = np.asarray(x0, dtype=float)
@@ -485,23 +485,6 @@ def _gauss_markov_path(x0, sigma, tau, dt, rng):
     noise = rng.standard_normal((n, 3)) if sigma > 0.0 else np.zeros((n, 3))
     return _gauss_markov_loop(x0, sigma, tau, dt, noise)
 
-
-def _gauss_markov_path_reference(x0, sigma, tau, dt, rng):
-    """:func:`_gauss_markov_path` by ``scipy.signal.lfilter`` (uniform steps) or the loop."""
-    n = len(dt)
-    x0 = np.asarray(x0, dtype=float)
-    if sigma == 0.0 and not np.any(x0):
-        return np.zeros((n + 1, 3))
-    noise = rng.standard_normal((n, 3)) if sigma > 0.0 else np.zeros((n, 3))
-    mean_dt = float(np.mean(dt)) if n else 0.0
-    if n and np.ptp(dt) <= 1e-9 * mean_dt:
-        phi, q = gauss_markov_discrete(sigma, tau, mean_dt)
-        phi, q = float(phi), float(q)
-        from scipy.signal import lfilter  # deferred: scipy.signal costs ~1 s of import, the reference only
-
-        y, _ = lfilter([1.0], [1.0, -phi], noise * math.sqrt(q), axis=0, zi=phi * x0[None, :])
-        return np.vstack([x0[None, :], y])
-    return _gauss_markov_loop(x0, sigma, tau, dt, noise)
 
 
 def _gauss_markov_loop(x0, sigma, tau, dt, noise):
@@ -611,7 +594,7 @@ def simulate_imu(
     ``rng.spawn(4)`` (accelerometer and gyro Gauss-Markov drives, accelerometer and gyro white
     noise), so the same seed gives the same result, and switching one source off does not
     change the others. Uniform steps run the Gauss-Markov recursion of
-    ``scipy.signal.lfilter`` as a kernel (bit for bit, :func:`_gauss_markov_path_reference`);
+    ``scipy.signal.lfilter`` as a kernel (bit for bit, the oracle in tests/reference/simulation.py);
     non-uniform ones a plain loop. The measured samples and the history share one ``t``.
 
     Parameters

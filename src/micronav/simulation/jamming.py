@@ -72,7 +72,6 @@ __all__ = [
     "effective_cn0_dbhz",
     "jammer_to_signal_db",
     "track_channels",
-    "track_channels_reference",
     "ChannelTracker",
     "epoch_mode",
 ]
@@ -258,7 +257,7 @@ class TrackingConfig:
 
 def _tracking_thresholds(dt: float, cfg: TrackingConfig):
     """(dll, pll, dll_good, pll_good, n_code, n_carr) of the state machine, as
-    :func:`track_channels_reference` forms them."""
+    the numpy oracle (tests/reference/simulation.py) forms them."""
     n_code = int(math.ceil(cfg.code_reacq_s / dt - 1e-9))
     n_carr = int(math.ceil(cfg.carrier_reacq_s / dt - 1e-9))
     return (float(cfg.dll_threshold_dbhz), float(cfg.pll_threshold_dbhz),
@@ -295,7 +294,7 @@ def track_channels(cn0_dbhz, carrier_ok, new_sat, dt: float, cfg: TrackingConfig
     """Per-channel tracking mode over the run (the state machine of the module docstring).
 
     A numba kernel (:class:`ChannelTracker`; the operations of
-    :func:`track_channels_reference`, the same modes).
+    the numpy oracle (tests/reference/simulation.py), the same modes).
 
     Parameters
     ----------
@@ -321,43 +320,6 @@ def track_channels(cn0_dbhz, carrier_ok, new_sat, dt: float, cfg: TrackingConfig
         return out
     return ChannelTracker(n_ch, dt, cfg).step(cn0, carrier_ok, new_sat, out)
 
-
-def track_channels_reference(cn0_dbhz, carrier_ok, new_sat, dt: float, cfg: TrackingConfig) -> np.ndarray:
-    """:func:`track_channels` in plain numpy (the reference of the kernel)."""
-    cn0 = np.asarray(cn0_dbhz, dtype=float)
-    carrier_ok = np.asarray(carrier_ok, dtype=bool)
-    new_sat = np.asarray(new_sat, dtype=bool)
-    m_ep, n_ch = cn0.shape
-    out = np.full((m_ep, n_ch), MODE_NO_TRACK, dtype=np.int64)
-    if m_ep == 0:
-        return out
-    c = np.nan_to_num(cn0, nan=-np.inf)
-    code_lost = c < cfg.dll_threshold_dbhz
-    carrier_lost = (c < cfg.pll_threshold_dbhz) | ~carrier_ok
-    code_good = c >= cfg.dll_threshold_dbhz + cfg.hysteresis_db
-    carrier_good = (c >= cfg.pll_threshold_dbhz + cfg.hysteresis_db) & carrier_ok
-    n_code = int(math.ceil(cfg.code_reacq_s / dt - 1e-9))
-    n_carr = int(math.ceil(cfg.carrier_reacq_s / dt - 1e-9))
-
-    state = np.where(code_lost[0], MODE_NO_TRACK, np.where(carrier_lost[0], MODE_NO_CARRIER, MODE_FULL))
-    run_code = np.zeros(n_ch, dtype=np.int64)  # consecutive epochs of code_good before this one
-    run_carr = np.zeros(n_ch, dtype=np.int64)
-    out[0] = state
-    for k in range(1, m_ep):
-        state = np.where(new_sat[k], MODE_NO_TRACK, state)
-        run_code = np.where(new_sat[k], 0, run_code)
-        run_carr = np.where(new_sat[k], 0, run_carr)
-        # losses
-        state = np.where(code_lost[k], MODE_NO_TRACK, state)
-        state = np.where((state == MODE_FULL) & carrier_lost[k], MODE_NO_CARRIER, state)
-        # reacquisition: the condition must have held from epoch k - n to k
-        run_code = np.where(code_good[k], run_code + 1, 0)
-        up = (state == MODE_NO_TRACK) & (run_code > n_code)
-        state = np.where(up, MODE_NO_CARRIER, state)
-        run_carr = np.where(carrier_good[k] & (state == MODE_NO_CARRIER), run_carr + 1, 0)
-        state = np.where((state == MODE_NO_CARRIER) & (run_carr > n_carr), MODE_FULL, state)
-        out[k] = state
-    return out
 
 
 def epoch_mode(channel_mode, occupied, min_channels: int = 4) -> np.ndarray:

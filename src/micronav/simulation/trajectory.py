@@ -667,15 +667,8 @@ class _Position:
         self.interp = interp
 
     def _rhs(self, tau, y):
-        """The geodetic rates (numba kernel; :meth:`_rhs_reference` is the numpy original)."""
+        """The geodetic rates (numba kernel; its numpy oracle is in tests/reference/simulation.py)."""
         return np.array(_nb.geodetic_rate_rhs(float(tau), np.asarray(y, dtype=float), *self._ch, self.y0))
-
-    def _rhs_reference(self, tau, y):
-        vel_n = _velocity_n(self.sched, np.atleast_1d(tau))[0][0]
-        lat = self.y0[0] + y[0]
-        h = self.y0[2] + y[2]
-        lat_dot, lon_dot, h_dot = earth.geodetic_rates(lat, h, vel_n)
-        return np.array([lat_dot, lon_dot, h_dot])
 
     def __call__(self, tau: np.ndarray) -> np.ndarray:
         """(M, 3) of (lat, lon, h) at plan times ``tau`` (any order; fastest when sorted)."""
