@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from _rinex_testing import georinex_load
 from micronav.cli import main
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -43,13 +43,6 @@ def test_the_data_folders_are_covered():
             "TWTF_20230906_2epochs.rnx", "BRDM00DLR_S_20230730000_01D_MN.rnx"} <= names
 
 
-def _georinex(path):
-    georinex = pytest.importorskip("georinex")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return georinex.load(path)
-
-
 def _info(capsys, path):
     rc = main(["gnss", "info", str(path), "--json"])
     out = capsys.readouterr().out
@@ -73,7 +66,7 @@ def test_gnss_info_json_on_every_rinex_file(path, capsys):
     assert info["systems"] == sorted({s[0] for s in info["satellites"]})
     for d in info["deviations"]:
         assert set(d) == {"file", "line", "kind", "assumed"} and d["file"] == str(path)
-    ds = _georinex(path)
+    ds = georinex_load(path)
     sv = sorted(str(s) for s in ds["sv"].values)
     assert info["satellites"] == sv
     if info["type"] == "observation":

@@ -13,12 +13,12 @@
 from __future__ import annotations
 
 import datetime as dt
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from _rinex_testing import GPS0, assert_same_data, georinex_load, write_lines
 from micronav.gnss.rinex import (
     _GEORINEX_NAME,
     _NAV_FIELDS,
@@ -36,26 +36,11 @@ WILD = HERE / "rinex_wild"
 GNSS = HERE / "gnss"  # tests/data/README.md
 TWTF = R3 / "TWTF_20230906_2epochs.rnx"
 BRDM = R3 / "BRDM00DLR_S_20230730000_01D_MN.rnx"
-GPS0 = np.datetime64("1980-01-06T00:00:00", "ns")
-
-
-def _georinex(path, **kw):
-    georinex = pytest.importorskip("georinex")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # xarray FutureWarnings inside georinex
-        return georinex.load(path, **kw)
-
-
-def _write(tmp_path, name, lines, end="\n"):
-    p = tmp_path / name
-    p.write_bytes((end.join(lines) + end).encode("ascii"))
-    return p
-
 
 @pytest.mark.parametrize("path", [TWTF, WILD / "demo3.10o", WILD / "hatanaka_sample.rnx"], ids=lambda p: p.name)
-def test_rinex3_obs_values_as_georinex(path):
+def test_rinex3_obs_values_asgeorinex_load(path):
     obs = read_obs_mixed(path)
-    ds = _georinex(path)
+    ds = georinex_load(path)
     sv = [str(s) for s in ds["sv"].values]
     assert list(obs.sv) == sorted(sv)
     cols = [obs.sv.index(s) for s in sv]
@@ -91,9 +76,9 @@ def test_twtf_systems_codes_and_clock_field():
     assert np.isfinite(gps.P2).sum() > 10  # the aliases carry data, not NaN
 
 
-def test_rinex3_nav_values_as_georinex():
+def test_rinex3_nav_values_asgeorinex_load():
     nav = read_nav(BRDM)
-    ds = _georinex(BRDM)
+    ds = georinex_load(BRDM)
     # every satellite georinex lists (georinex 1.16 leaves Galileo's values NaN, so counts
     # are compared for the other systems and E01's first clock bias against the file's text)
     assert sorted({s for s, _, _ in nav.records}) == sorted(str(s) for s in ds["sv"].values)
@@ -224,13 +209,6 @@ def demo3():
     return read_obs_mixed(WILD / "demo3.10o")
 
 
-def _same(a, b):
-    assert a.sv == b.sv and len(a) == len(b)
-    np.testing.assert_array_equal(a.sow, b.sow)
-    for code in b.obs:
-        np.testing.assert_array_equal(a.obs[code], b.obs[code], err_msg=code)
-
-
 def _first_epoch(src):
     return next(i for i, ln in enumerate(src) if ln.startswith(">"))
 
@@ -246,8 +224,8 @@ def test_rinex3_deviations_accepted_and_recorded(tmp_path, demo3):
     slip = ["> 2010 03 05 00 00 30.0000000  6  1", lines[e2 + 1]]  # a cycle-slip record
     event = ["> 2010 03 05 00 00 30.0000000  3  1", "NEW SITE".ljust(60) + "MARKER NAME"]
     lines = lines[:e2] + slip + event + lines[e2:] + ["", ""]
-    got = read_obs_mixed(_write(tmp_path, "dev.rnx", lines, end="\r\n"))
-    _same(got, demo3)
+    got = read_obs_mixed(write_lines(tmp_path, "dev.rnx", lines, end="\r\n"))
+    assert_same_data(got, demo3)
     by = {}
     for d in got.deviations:
         by.setdefault(d.kind, []).append(d.line)
@@ -262,7 +240,7 @@ def test_rinex3_event_with_new_obs_types_applied(tmp_path, demo3):
     e2 = _first_epoch(src) + 15
     event = ["> 2010 03 05 00 00 30.0000000  4  1", "R    2 L1C C1C".ljust(60) + "SYS / # / OBS TYPES"]
     ep2 = [src[e2]] + [ln if not ln.startswith("R") else ln[:35].rstrip() for ln in src[e2 + 1 : e2 + 9]]
-    got = read_obs_mixed(_write(tmp_path, "ev.rnx", src[:e2] + event + ep2))
+    got = read_obs_mixed(write_lines(tmp_path, "ev.rnx", src[:e2] + event + ep2))
     assert got.obs_types["R"] == ("L1C", "C1C")
     r = [j for j, s in enumerate(got.sv) if s[0] == "R"]
     np.testing.assert_array_equal(got.obs["C1C"][:, r], demo3.obs["C1C"][:, r])
@@ -274,33 +252,33 @@ def test_rinex3_truncation_and_count_mismatch_refused(tmp_path):
     src = _demo3()
     e1 = _first_epoch(src)
     with pytest.raises(RinexError, match=rf"cut\.rnx:{e1 + 1}: epoch data end early: the epoch announces 14 records"):
-        read_obs(_write(tmp_path, "cut.rnx", src[: e1 + 6]))
+        read_obs(write_lines(tmp_path, "cut.rnx", src[: e1 + 6]))
     more = list(src)
     more[e1] = more[e1].replace("  0 14", "  0 15")
     with pytest.raises(RinexError, match=rf"more\.rnx:{e1 + 16}: an epoch line where record 15 of the 15 announced"):
-        read_obs(_write(tmp_path, "more.rnx", more))
+        read_obs(write_lines(tmp_path, "more.rnx", more))
     fewer = list(src)
     fewer[e1] = fewer[e1].replace("  0 14", "  0 13")
     with pytest.raises(RinexError, match=rf"fewer\.rnx:{e1 + 15}: epoch line: expected '> yyyy.*satellite count of "
                                           rf"the epoch at line {e1 + 1} does not match"):
-        read_obs(_write(tmp_path, "fewer.rnx", fewer))
+        read_obs(write_lines(tmp_path, "fewer.rnx", fewer))
     k = next(i for i, ln in enumerate(src) if ln.startswith("G    7"))
     bad = list(src)
     bad[k] = "G    8" + bad[k][6:]
     with pytest.raises(RinexError, match=rf"types\.rnx:{k + 1}: SYS / # / OBS TYPES of G: header says 8 codes, lists 7"):
-        read_obs(_write(tmp_path, "types.rnx", bad))
+        read_obs(write_lines(tmp_path, "types.rnx", bad))
     long = list(src)
     long[e1 + 2] = long[e1 + 2] + "  12345678.123 7"  # R19: 3 codes declared, 4 written
     with pytest.raises(RinexError, match=rf"long\.rnx:{e1 + 3}: satellite R19: more observations than the 3 codes"):
-        read_obs(_write(tmp_path, "long.rnx", long))
+        read_obs(write_lines(tmp_path, "long.rnx", long))
 
 
 def test_rinex3_nav_truncated_record_refused(tmp_path):
     src = BRDM.read_text().splitlines()
     with pytest.raises(RinexError, match=rf"cut\.rnx:{len(src) - 7}: record of I03 is truncated: expected 8 lines, found 5"):
-        read_nav(_write(tmp_path, "cut.rnx", src[:-3]))
+        read_nav(write_lines(tmp_path, "cut.rnx", src[:-3]))
     bad = list(src)
     k = next(i for i, ln in enumerate(src) if ln.startswith("G01"))
     bad[k + 1] = bad[k + 1][:4] + "  1.2000000ZZ000e+01" + bad[k + 1][23:]
     with pytest.raises(RinexError, match=rf"bad\.rnx:{k + 2}: G01 field iode \(columns 5-23\): expected a number"):
-        read_nav(_write(tmp_path, "bad.rnx", bad))
+        read_nav(write_lines(tmp_path, "bad.rnx", bad))

@@ -645,13 +645,11 @@ def _sat_id(path, dev, lineno, s, default_sys):
     return f"{sysc}{prn:02d}"
 
 
-def _read_obs2(path: Path, lines: list[str], version: float, sysc: str, dev: _Deviations) -> MixedObs:
-    """RINEX 2.xx observations, every system (see module doc)."""
-    if sysc not in (" ", "G", "R", "E", "S", "M"):
-        raise RinexError(path, 1, f"satellite system {sysc!r} (column 41): expected G, R, E, S, M or blank")
-    default_sys = sysc if sysc in "RES" and sysc != " " else "G"
-    h_end = _header_end(path, lines, dev)
-
+def _obs_header(path, lines, h_end, dev, types_label, default_tsys):
+    """The header records an observation reader uses, RINEX 2 and 3 alike: ``(marker name,
+    approx position (3,), antenna delta H/E/N (3,), interval, time system, [(line, body)] of
+    the ``types_label`` records)``. A missing record among the first four that the format asks
+    for is a ``missing-header`` deviation, with the value assumed."""
     marker, approx, delta, interval, tsys = None, None, None, np.nan, None
     type_recs: list[tuple[int, str]] = []
     for lineno, label, body in _header_records(lines, h_end, dev):
@@ -664,22 +662,31 @@ def _read_obs2(path: Path, lines: list[str], version: float, sysc: str, dev: _De
         elif label == "INTERVAL":
             interval = _header_numbers(path, dev, lineno, label, body, 1, 10, "F10.3")[0]
         elif label == "TIME OF FIRST OBS":
-            tsys = _time_system(body, dev, lineno) or "GPS"
-        elif label == "# / TYPES OF OBSERV":
+            tsys = _time_system(body, dev, lineno) or default_tsys
+        elif label == types_label:
             type_recs.append((lineno, body))
     if not type_recs:
-        raise RinexError(path, None, "header: no '# / TYPES OF OBSERV' record")
-    types_ = _obs2_types(path, dev, type_recs)
+        raise RinexError(path, None, f"header: no {types_label!r} record")
     for name, val, assumed in (("MARKER NAME", marker, "no name"),
                                ("APPROX POSITION XYZ", approx, "position unknown (NaN)"),
                                ("ANTENNA: DELTA H/E/N", delta, "zero antenna offsets"),
-                               ("TIME OF FIRST OBS", tsys, "GPS time")):
+                               ("TIME OF FIRST OBS", tsys, f"{default_tsys} time")):
         if val is None:
             dev.add(None, "missing-header", f"no {name!r} record: {assumed}")
-    marker = marker or ""
-    approx = np.full(3, np.nan) if approx is None else approx
-    delta = np.zeros(3) if delta is None else delta
-    tsys = tsys or "GPS"
+    return (marker or "", np.full(3, np.nan) if approx is None else approx,
+            np.zeros(3) if delta is None else delta, interval, tsys or default_tsys, type_recs)
+
+
+def _read_obs2(path: Path, lines: list[str], version: float, sysc: str, dev: _Deviations) -> MixedObs:
+    """RINEX 2.xx observations, every system (see module doc)."""
+    if sysc not in (" ", "G", "R", "E", "S", "M"):
+        raise RinexError(path, 1, f"satellite system {sysc!r} (column 41): expected G, R, E, S, M or blank")
+    default_sys = sysc if sysc in "RES" and sysc != " " else "G"
+    h_end = _header_end(path, lines, dev)
+
+    marker, approx, delta, interval, tsys, type_recs = _obs_header(path, lines, h_end, dev, "# / TYPES OF OBSERV",
+                                                                   "GPS")
+    types_ = _obs2_types(path, dev, type_recs)
 
     all_codes = list(types_)
     weeks, sows, flags, clks = [], [], [], []

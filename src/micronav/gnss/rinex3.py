@@ -34,7 +34,6 @@ from micronav.gnss._rinex_text import (
     _obs_fields,
     _record_numbers,
     _skip_blank,
-    _time_system,
 )
 from micronav.gnss.rinex import (
     _NAV_FIELDS,
@@ -43,6 +42,7 @@ from micronav.gnss.rinex import (
     NavData,
     _assemble,
     _drop_duplicates,
+    _obs_header,
     _kepler_table,
     calendar_to_gps,
 )
@@ -154,31 +154,9 @@ def _sat3(path, dev, lineno, raw):
 def read_obs3(path: Path, lines: list[str], version: float, sysc: str, dev: _Deviations) -> MixedObs:
     """RINEX 3.0x observations, every system (see module doc)."""
     h_end = _header_end(path, lines, dev)
-    marker, approx, delta, interval, tsys = None, None, None, np.nan, None
-    type_recs = []
-    for lineno, label, body in _header_records(lines, h_end, dev):
-        if label == "MARKER NAME":
-            marker = body.strip()
-        elif label == "APPROX POSITION XYZ":
-            approx = np.array(_header_numbers(path, dev, lineno, label, body, 3, 14, "3F14.4"))
-        elif label == "ANTENNA: DELTA H/E/N":
-            delta = np.array(_header_numbers(path, dev, lineno, label, body, 3, 14, "3F14.4"))
-        elif label == "INTERVAL":
-            interval = _header_numbers(path, dev, lineno, label, body, 1, 10, "F10.3")[0]
-        elif label == "TIME OF FIRST OBS":
-            tsys = _time_system(body, dev, lineno) or _FILE_TIME.get(sysc, "GPS")
-        elif label == "SYS / # / OBS TYPES":
-            type_recs.append((lineno, body))
-    if not type_recs:
-        raise RinexError(path, None, "header: no 'SYS / # / OBS TYPES' record")
+    marker, approx, delta, interval, tsys, type_recs = _obs_header(path, lines, h_end, dev, "SYS / # / OBS TYPES",
+                                                                   _FILE_TIME.get(sysc, "GPS"))
     types_ = _obs3_types(path, dev, type_recs)
-    for name, val, assumed in (("MARKER NAME", marker, "no name"),
-                               ("APPROX POSITION XYZ", approx, "position unknown (NaN)"),
-                               ("ANTENNA: DELTA H/E/N", delta, "zero antenna offsets"),
-                               ("TIME OF FIRST OBS", tsys, f"{_FILE_TIME.get(sysc, 'GPS')} time")):
-        if val is None:
-            dev.add(None, "missing-header", f"no {name!r} record: {assumed}")
-    tsys = tsys or _FILE_TIME.get(sysc, "GPS")
 
     all_codes: list[str] = []
     for codes in types_.values():
@@ -245,9 +223,8 @@ def read_obs3(path: Path, lines: list[str], version: float, sysc: str, dev: _Dev
         raise RinexError(path, h_end + 2, "no observation epochs after the header")
     svs, obs, lli, ssi = _assemble(rows, all_codes)
     return MixedObs(
-        path=str(path), version=version, file_system=sysc.strip() or "G", marker_name=marker or "",
-        approx_pos_e=np.full(3, np.nan) if approx is None else approx,
-        antenna_delta_hen=np.zeros(3) if delta is None else delta,
+        path=str(path), version=version, file_system=sysc.strip() or "G", marker_name=marker,
+        approx_pos_e=approx, antenna_delta_hen=delta,
         interval_s=interval, time_system=tsys, obs_types=types.MappingProxyType(dict(types_)),
         week=np.array(weeks, dtype=np.int64), sow=np.array(sows, dtype=float),
         epoch_flag=np.array(flags, dtype=np.int8), rx_clock_offset_s=np.array(clks, dtype=float),
