@@ -13,6 +13,7 @@ from micronav.gnss.models import F_L1, F_L2, earth_rotation
 from micronav.gnss.rinex import calendar_to_gps
 from micronav.simulation import gnss_errors as ge
 from micronav.simulation.gnss_receiver import GnssReceiverConfig, simulate_gnss, simulate_gnss_with_truth
+from reference import gnss as gnss_ref
 
 GPS0 = calendar_to_gps(2010, 7, 1, 2, 10)  # inside the shipped broadcast file's day, off a set change
 LAM1 = C_LIGHT / F_L1
@@ -344,10 +345,10 @@ class _PlainSource:
         self.prns, self.iono_alpha, self.iono_beta = eph.prns, eph.iono_alpha, eph.iono_beta
 
     def sat_state(self, prns, t, week=None):
-        return self._e.sat_state_reference(prns, t, week)
+        return gnss_ref.sat_state(self._e, prns, t, week)
 
     def select(self, prns, t, week=None):
-        return self._e.select_reference(prns, t, week)
+        return gnss_ref.select(self._e, prns, t, week)
 
     def tgd(self, prns, t, week=None):
         return self._e.tgd(prns, t, week)

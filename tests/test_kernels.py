@@ -32,6 +32,9 @@ from micronav.simulation import trajectory as tj
 from micronav.simulation.gnss_receiver import _SatTable
 from reference import estimation as est_oracle
 from reference import gnss_receiver as gnss_oracle
+from reference import core as core_oracle
+from reference import evaluation as eval_oracle
+from reference import gnss as gnss_ref
 from reference import simulation as sim_oracle
 
 RTOL = 4e-15  # a few ulps
@@ -78,18 +81,25 @@ def test_pairwise_sum_is_numpys(n):
 def test_rotation_kernels_match_scipy():
     rng = np.random.default_rng(1)
     v = np.concatenate([rng.standard_normal((300, 3)), 1e-5 * rng.standard_normal((300, 3)), np.zeros((1, 3))])
-    _same(rotations.rotvec_to_dcm(v), rotations.rotvec_to_dcm_reference(v))
-    _same(rotations.rotvec_to_dcm(v[0]), rotations.rotvec_to_dcm_reference(v[0]))
-    C = rotations.rotvec_to_dcm_reference(v)
+    _same(rotations.rotvec_to_dcm(v), core_oracle.rotvec_to_dcm(v))
+    _same(rotations.rotvec_to_dcm(v[0]), core_oracle.rotvec_to_dcm(v[0]))
+    C = core_oracle.rotvec_to_dcm(v)
     noisy = C + 1e-7 * rng.standard_normal(C.shape)  # off orthogonal: scipy's SVD projection
     for M in (C, noisy):
-        _same(rotations.dcm_to_rotvec(M, exact_svd=True), rotations.dcm_to_rotvec_reference(M), scale=1.0)
+        _same(rotations.dcm_to_rotvec(M, exact_svd=True), core_oracle.dcm_to_rotvec(M), scale=1.0)
     near = C + 1e-11 * rng.standard_normal(C.shape)  # within 1e-8: the series projection
-    np.testing.assert_allclose(rotations.dcm_to_rotvec(near), rotations.dcm_to_rotvec_reference(near), rtol=0,
+    np.testing.assert_allclose(rotations.dcm_to_rotvec(near), core_oracle.dcm_to_rotvec(near), rtol=0,
                                atol=3e-14)
     A, B = C[:100], C[100:200]
-    ref = rotations.dcm_to_rotvec_reference(A @ np.swapaxes(B, -1, -2))
+    ref = core_oracle.dcm_to_rotvec(A @ np.swapaxes(B, -1, -2))
     np.testing.assert_allclose(rotations.small_angle_error(B, A), ref, rtol=0, atol=3e-14)
+    # a determinant not clearly positive goes to scipy, which projects or refuses a reflection
+    with pytest.raises(ValueError):
+        rotations.dcm_to_rotvec(np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(ValueError, match=r"rotvec must be \(\.\.\., 3\)"):
+        rotations.rotvec_to_dcm(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"C must be \(\.\.\., 3, 3\)"):
+        rotations.dcm_to_rotvec(np.eye(2))
 
 
 def test_dcm_to_rotvec_keeps_scipys_error_for_a_left_handed_matrix():
@@ -309,7 +319,7 @@ def test_session_error_kernel_matches_numpy(session_nav, uniform):
     true_C = C_e.T @ nav.C_f_b @ rotations.rotvec_to_dcm(1e-5 * rng.standard_normal((n1, 3)))
     scene = true_pos[n1 // 2] + np.array([3e3, -4e3, 5e3])
     args = (t, C_e, nav.pos_f, nav.vel_f, nav.C_f_b, true_pos, true_vel, true_C, scene)
-    a, b = metrics.session_errors(*args), metrics.session_errors_reference(*args)
+    a, b = metrics.session_errors(*args), eval_oracle.session_errors(*args)
     for f in dataclasses.fields(a):
         if f.name == "att_ksk":  # the log of a near-orthogonal product: within a few 1e-16 rad
             np.testing.assert_allclose(a.att_ksk, b.att_ksk, rtol=0, atol=3e-14)
@@ -378,21 +388,21 @@ def test_broadcast_ephemeris_kernels_match_numpy(policy):
     rng = np.random.default_rng(13)
     prn = rng.integers(-2, 36, 20000)  # PRNs without sets and out of range included
     t = 1590 * 604800.0 + 4 * 86400.0 + rng.uniform(-8 * 3600.0, 26 * 3600.0, prn.size)
-    np.testing.assert_array_equal(eph.select(prn, t), eph.select_reference(prn, t))
+    np.testing.assert_array_equal(eph.select(prn, t), gnss_ref.select(eph, prn, t))
     for rel in (True, False):
-        a, b = eph.sat_state(prn, t, include_relativity=rel), eph.sat_state_reference(prn, t, include_relativity=rel)
+        a, b = eph.sat_state(prn, t, include_relativity=rel), gnss_ref.sat_state(eph, prn, t, include_relativity=rel)
         for x, y in zip(a, b):
             _same(x, y)
     # (epochs, PRNs) grids with a week and scalar queries keep numpy's shapes
     g_a = eph.sat_state(eph.prns[None, :], (4 * 86400.0 + np.arange(0.0, 600.0, 7.0))[:, None], 1590)
-    g_b = eph.sat_state_reference(eph.prns[None, :], (4 * 86400.0 + np.arange(0.0, 600.0, 7.0))[:, None], 1590)
+    g_b = gnss_ref.sat_state(eph, eph.prns[None, :], (4 * 86400.0 + np.arange(0.0, 600.0, 7.0))[:, None], 1590)
     for x, y in zip(g_a, g_b):
         _same(x, y)
     s0 = eph.sat_state(5, 4 * 86400.0, week=1590)
     assert s0.pos_e.shape == (3,) and s0.valid.shape == () and bool(s0.valid)
     st, tgd = eph.sat_state_tgd(prn, t)
     _same(tgd, eph.tgd(prn, t))
-    for x, y in zip(st, eph.sat_state_reference(prn, t)):
+    for x, y in zip(st, gnss_ref.sat_state(eph, prn, t)):
         _same(x, y)
 
 
@@ -617,7 +627,7 @@ def test_compensation_and_correction_kernels_match_numpy(session_nav):
     sk.session_correction(nav.t, t_nodes, vals, 0, 3, 6, 12, nav.C_f_b, nav.pos_f, nav.vel_f, w, lever, rate,
                           dX, C_c, pc, vc)
     dX_ref = mn._interp_nodes(t_nodes, vals, nav.t)
-    C_ref = rotations.rotvec_to_dcm_reference(dX_ref[:, 6:9]) @ nav.C_f_b
+    C_ref = core_oracle.rotvec_to_dcm(dX_ref[:, 6:9]) @ nav.C_f_b
     _same(dX, dX_ref)
     _same(C_c, C_ref)
     _same(pc, nav.pos_f - dX_ref[:, 0:3] + np.einsum("kij,kj->ki", C_ref, lever))

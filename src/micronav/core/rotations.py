@@ -109,30 +109,23 @@ def rotvec_to_dcm(rotvec):
     """exp([rotvec x]): the DCM of an active rotation by |rotvec| about rotvec (Rodrigues).
 
     A numba kernel (:mod:`micronav.core._kernels`) repeating scipy's
-    ``Rotation.from_rotvec(rotvec).as_matrix()`` (:func:`rotvec_to_dcm_reference`) bit for bit.
+    ``Rotation.from_rotvec(rotvec).as_matrix()`` (the tests compare the two).
     """
     rotvec = np.asarray(rotvec, dtype=float)
     shape = rotvec.shape[:-1]
     if rotvec.shape[-1:] != (3,):
-        return rotvec_to_dcm_reference(rotvec)  # scipy's error
+        raise ValueError(f"rotvec must be (..., 3), got shape {rotvec.shape}")
     flat = np.ascontiguousarray(rotvec.reshape(-1, 3))
     out = np.empty((flat.shape[0], 3, 3))
     _ck.rotvec_to_dcm(flat, out)
     return out.reshape(shape + (3, 3))
 
 
-def rotvec_to_dcm_reference(rotvec):
-    """:func:`rotvec_to_dcm` by scipy's ``Rotation`` (the reference of the kernel)."""
-    rotvec = np.asarray(rotvec, dtype=float)
-    shape = rotvec.shape[:-1]
-    return _rotation().from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(shape + (3, 3))
-
-
 def dcm_to_rotvec(C, exact_svd: bool = False):
     """log of a DCM as a rotation vector, inverse of :func:`rotvec_to_dcm`.
 
     A numba kernel repeating scipy's ``Rotation.from_matrix(C).as_rotvec()``
-    (:func:`dcm_to_rotvec_reference`: Markley's quaternion, after the orthogonal Procrustes
+    (Markley's quaternion, after the orthogonal Procrustes
     projection ``U Vt`` (SVD) of any matrix whose Gramian is off the identity by more than
     1e-12), bit for bit, except: a matrix within 1e-8 of orthogonal (but not 1e-12) is
     projected by the series of ``M (M^T M)^(-1/2)`` instead of an SVD, ~100 times faster and
@@ -143,19 +136,13 @@ def dcm_to_rotvec(C, exact_svd: bool = False):
     C = np.asarray(C, dtype=float)
     shape = C.shape[:-2]
     if C.shape[-2:] != (3, 3):
-        return dcm_to_rotvec_reference(C)
+        raise ValueError(f"C must be (..., 3, 3), got shape {C.shape}")
     flat = np.ascontiguousarray(C.reshape(-1, 3, 3))
     out = np.empty((flat.shape[0], 3))
     if not _ck.dcm_to_rotvec(flat, out, bool(exact_svd)):
-        return dcm_to_rotvec_reference(C)
+        # a determinant not clearly positive: scipy's projection (or its error for a reflection)
+        return _rotation().from_matrix(flat).as_rotvec().reshape(shape + (3,))
     return out.reshape(shape + (3,))
-
-
-def dcm_to_rotvec_reference(C):
-    """:func:`dcm_to_rotvec` by scipy's ``Rotation`` (the reference of the kernel)."""
-    C = np.asarray(C, dtype=float)
-    shape = C.shape[:-2]
-    return _rotation().from_matrix(C.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
 
 
 def dcm_to_quat(C_a_b):

@@ -1,5 +1,5 @@
 """Private numba kernel of :func:`micronav.evaluation.metrics.session_errors`: the same
-operations as its numpy lines (kept as :func:`~micronav.evaluation.metrics.session_errors_reference`),
+operations as its numpy lines (kept as the oracle in tests/reference/evaluation.py),
 equal bit for bit (products as numpy's matmul forms them, :mod:`micronav._numba`;
 ``np.gradient``'s non-uniform or uniform second-order formula)."""
 

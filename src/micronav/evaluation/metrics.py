@@ -56,39 +56,29 @@ def session_errors(t, C_ksk_e, pos_apc_ksk, vel_apc_ksk, C_ksk_b, true_pos_apc_e
                    true_C_e_b, scene_e) -> SessionErrors:
     """Errors of one session's APC solution against the truth (docs/metrics.md).
 
-    A numba kernel (:mod:`._metrics_kernels`) with the operations of
-    :func:`session_errors_reference`: equal bit for bit."""
+    A numba kernel (:mod:`._metrics_kernels`); its numpy oracle is in
+    tests/reference/evaluation.py."""
     t = np.asarray(t, dtype=float)
     c = np.ascontiguousarray
     arrs = [c(x, dtype=float) for x in (C_ksk_e, pos_apc_ksk, vel_apc_ksk, C_ksk_b, true_pos_apc_e, true_vel_apc_e,
                                         true_C_e_b, scene_e)]
     C, pos, vel, Cb, tpos, tvel, tC, scene = arrs
     n = t.shape[0]
-    if (t.ndim != 1 or n < 2 or C.shape != (3, 3) or scene.shape != (3,) or Cb.shape != (n, 3, 3)
-            or tC.shape != (n, 3, 3) or any(x.shape != (n, 3) for x in (pos, vel, tpos, tvel))):
-        return session_errors_reference(t, C_ksk_e, pos_apc_ksk, vel_apc_ksk, C_ksk_b, true_pos_apc_e,
-                                        true_vel_apc_e, true_C_e_b, scene_e)
+    if t.ndim != 1 or n < 2:
+        raise ValueError(f"t must be 1-D with at least 2 samples, got shape {t.shape}")
+    if C.shape != (3, 3) or scene.shape != (3,):
+        raise ValueError(f"C_ksk_e must be (3, 3) and scene_e (3,), got {C.shape} and {scene.shape}")
+    bad = [name for name, x, want in (("pos_apc_ksk", pos, (n, 3)), ("vel_apc_ksk", vel, (n, 3)),
+                                      ("C_ksk_b", Cb, (n, 3, 3)), ("true_pos_apc_e", tpos, (n, 3)),
+                                      ("true_vel_apc_e", tvel, (n, 3)), ("true_C_e_b", tC, (n, 3, 3)))
+           if x.shape != want]
+    if bad:
+        raise ValueError(f"{', '.join(bad)}: expected one row per sample of t ({n}) of shape (3,) or (3, 3)")
     dpos, dvel, dacc = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     dpos_los = np.empty(n)
     C_true = np.empty((n, 3, 3))
     _mk.session_errors(c(t), C, pos, vel, tpos, tvel, tC, scene, dpos, dpos_los, dvel, dacc, C_true)
     att = small_angle_error(Cb, C_true)
-    return SessionErrors(t - t[0], dpos, dpos_los, dvel, dacc, att)
-
-
-def session_errors_reference(t, C_ksk_e, pos_apc_ksk, vel_apc_ksk, C_ksk_b, true_pos_apc_e, true_vel_apc_e,
-                             true_C_e_b, scene_e) -> SessionErrors:
-    """:func:`session_errors` in plain numpy (the reference of the kernel)."""
-    t = np.asarray(t, dtype=float)
-    true_disp = (true_pos_apc_e - true_pos_apc_e[0]) @ C_ksk_e.T
-    est_disp = pos_apc_ksk - pos_apc_ksk[0]
-    dpos = est_disp - true_disp
-    los_e = scene_e - true_pos_apc_e
-    los_ksk = (los_e / np.linalg.norm(los_e, axis=1, keepdims=True)) @ C_ksk_e.T
-    dpos_los = np.sum(dpos * los_ksk, axis=1)
-    dvel = vel_apc_ksk - true_vel_apc_e @ C_ksk_e.T
-    dacc = np.gradient(dvel, t, axis=0)
-    att = small_angle_error(C_ksk_b, C_ksk_e @ true_C_e_b)
     return SessionErrors(t - t[0], dpos, dpos_los, dvel, dacc, att)
 
 

@@ -1,10 +1,8 @@
 """Private numba kernels of the broadcast ephemeris (:mod:`micronav.gnss.ephemeris`).
 
-Each kernel repeats, operation for operation, the numpy code it replaces (kept in
-``ephemeris`` as :meth:`~micronav.gnss.ephemeris.BroadcastEphemeris.select_reference`,
-:meth:`~micronav.gnss.ephemeris.BroadcastEphemeris.sat_state_reference` and
-:func:`~micronav.gnss.ephemeris.kepler_state`), so the results are the same bit for bit on the
-machines we use (:mod:`micronav._numba`: no fused multiply-adds, ``sin``, ``cos`` and ``sqrt``
+Each kernel repeats, operation for operation, the numpy code it replaces (the oracles of
+tests/reference/gnss.py, which use :func:`~micronav.gnss.ephemeris.kepler_state`), so the
+results can agree bit for bit on one machine (:mod:`micronav._numba`: no fused multiply-adds, ``sin``, ``cos`` and ``sqrt``
 of libm and numpy agree). ``arctan2`` and ``x ** 3`` differ between numpy (SVML) and libm,
 so the true anomaly's ``arctan2`` is a numpy call between the two passes of the evaluation
 and ``sqrt(mu / a ** 3)`` is formed by numpy once per ephemeris row.

@@ -32,7 +32,7 @@ False and NaN outputs.
 
 :meth:`BroadcastEphemeris.select` and :meth:`BroadcastEphemeris.sat_state` are numba kernels
 (:mod:`micronav.gnss._kernels`) that repeat the numpy code kept as
-:meth:`~BroadcastEphemeris.select_reference`, :meth:`~BroadcastEphemeris.sat_state_reference`
+the numpy oracles in tests/reference/gnss.py
 and :func:`kepler_state` (equal bit for bit; tested in ``tests/test_kernels.py``).
 """
 
@@ -202,7 +202,7 @@ class BroadcastEphemeris:
 
     def _build_kernel_tables(self) -> None:
         """Flat per-PRN row lists, the ``latest`` ranks and the per-row mean motion for the
-        numba kernels (:mod:`micronav.gnss._kernels`); the same numbers :meth:`select_reference`
+        numba kernels (:mod:`micronav.gnss._kernels`); the same numbers as the numpy oracle (tests/reference/gnss.py)
         and :func:`kepler_state` form per query."""
         t = self.table
         n_tab = int(max(self._rows, default=-1)) + 1
@@ -266,37 +266,10 @@ class BroadcastEphemeris:
 
         ``prns`` and ``t`` broadcast together; ``t`` is continuous GPS seconds, or seconds of
         ``week`` when ``week`` is given. A numba kernel (the operations of
-        :meth:`select_reference`).
+        the numpy oracle in tests/reference/gnss.py).
         """
         prn, w, sow, shape = self._queries(prns, t, week)
         return self._select_flat(prn, w, sow).reshape(shape)
-
-    def select_reference(self, prns, t, week=None) -> np.ndarray:
-        """:meth:`select` in plain numpy (the reference of the kernel)."""
-        w, sow = split_time(t, week)
-        prns, w, sow = np.broadcast_arrays(np.asarray(prns, dtype=np.int64), w, sow)
-        out = np.full(prns.shape, -1, dtype=np.int64)
-        for p in np.unique(prns):
-            rows = self._rows.get(int(p))
-            if rows is None or len(rows) == 0:
-                continue
-            q = prns == p
-            # dt (Q, K) = t - toe, from integer weeks (week crossover handled exactly)
-            dt = (w[q][:, None] - self.table.toe_week[rows][None, :]) * SECONDS_PER_WEEK + (
-                sow[q][:, None] - self.table.toe[rows][None, :]
-            )
-            ok = np.abs(dt) <= self._half_fit[rows][None, :] + 1e-6
-            if self.policy == "latest":
-                # rank the sets by (toe, transmission time, IODE); take the best valid rank
-                order = np.lexsort((self.table.iode[rows], self._tx[rows], self._toe_abs[rows]))
-                rank = np.empty(len(rows), dtype=np.int64)
-                rank[order] = np.arange(len(rows))
-                best = np.argmax(np.where(ok, rank[None, :], -1), axis=1)
-            else:
-                best = np.argmin(np.where(ok, np.abs(dt), np.inf), axis=1)
-            has = ok[np.arange(len(best)), best]
-            out[q] = np.where(has, rows[best], -1)
-        return out
 
     # -- evaluation ----------------------------------------------------------------------
     def _state_flat(self, prn, w, sow, include_relativity: bool = True):
@@ -328,7 +301,7 @@ class BroadcastEphemeris:
         ``include_relativity=False`` leaves the relativistic term out of ``clk_s`` and
         ``clk_drift`` (the convention of IGS precise clocks).
 
-        Numba kernels (the operations of :meth:`sat_state_reference`: equal bit for bit).
+        Numba kernels (their numpy oracle is in tests/reference/gnss.py).
         """
         prn, w, sow, shape = self._queries(prns, t, week)
         pos, vel, clk, drift, idx = self._state_flat(prn, w, sow, include_relativity)
@@ -343,31 +316,6 @@ class BroadcastEphemeris:
         st = SatState(pos.reshape(shape + (3,)), vel.reshape(shape + (3,)), clk.reshape(shape), drift.reshape(shape),
                       (idx >= 0).reshape(shape))
         return st, tgd.reshape(shape)
-
-    def sat_state_reference(self, prns, t, week=None, *, include_relativity: bool = True) -> SatState:
-        """:meth:`sat_state` in plain numpy (the reference of the kernels)."""
-        w, sow = split_time(t, week)
-        prns, w, sow = np.broadcast_arrays(np.asarray(prns, dtype=np.int64), w, sow)
-        idx = self.select_reference(prns, sow, w)
-        valid = idx >= 0
-        k = np.where(valid, idx, 0)
-        tb = self.table
-        p = {name: arr[k] for name, arr in self._params.items()}
-        tk = (w - tb.toe_week[k]) * SECONDS_PER_WEEK + (sow - tb.toe[k])
-        pos, vel, ek, e_dot = kepler_state(p, tk)
-        dtc = (w - tb.toc_week[k]) * SECONDS_PER_WEEK + (sow - tb.toc[k])
-        clk = tb.af0[k] + tb.af1[k] * dtc + tb.af2[k] * dtc**2
-        drift = tb.af1[k] + 2.0 * tb.af2[k] * dtc
-        if include_relativity:
-            fe = F_REL * tb.e[k] * tb.sqrt_a[k]
-            clk = clk + fe * np.sin(ek)
-            drift = drift + fe * np.cos(ek) * e_dot
-        nan = ~valid
-        pos = np.where(nan[..., None], np.nan, pos)
-        vel = np.where(nan[..., None], np.nan, vel)
-        clk = np.where(nan, np.nan, clk)
-        drift = np.where(nan, np.nan, drift)
-        return SatState(pos, vel, clk, drift, valid)
 
     def tgd(self, prns, t, week=None) -> np.ndarray:
         """Group delay TGD (s) of the set used at ``t``; NaN where none. The L1 C/A (and L1 P)
