@@ -264,7 +264,7 @@ def run_scenario(scn: scn_mod.Scenario, out: Path | None, force: bool = False, p
 
 
 def write_outputs(result: RunResult, out: Path, force: bool) -> None:
-    from micronav.io.results import sessions_dataset
+    from micronav.io.results import write_sessions_netcdf
 
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
@@ -286,7 +286,7 @@ def write_outputs(result: RunResult, out: Path, force: bool) -> None:
         main_run.write_outputs(result.main, result.truth, tmp)
     (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
     (tmp / "scenario.toml").write_text(scn_mod.to_toml(scn))
-    sessions_dataset(result).to_netcdf(tmp / "sessions.nc", engine="scipy")
+    write_sessions_netcdf(result, tmp / "sessions.nc")
     errs = [r.errors for r in result.records]
     lim = {r["name"]: r["limit"] for r in result.requirements}
     title = f"{scn.name}: APC position error"

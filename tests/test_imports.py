@@ -1,0 +1,87 @@
+"""What a command imports (issue 14): the CLI and the pipeline load no plotting, statistics,
+signal-processing or dataset library at import time; the cheaper equivalents that replaced
+scipy calls give the same numbers bit for bit."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+#: libraries a command must not pay for unless it uses them (each costs 0.3-1.3 s of import)
+HEAVY = ("scipy.signal", "scipy.stats", "matplotlib", "xarray", "dask", "pandas", "georinex")
+
+
+def _loaded_after(code: str) -> list[str]:
+    """The top-level or scipy submodules of HEAVY loaded by ``code`` in a fresh interpreter."""
+    probe = (f"{code}\nimport sys, json\n"
+             f"print(json.dumps(sorted(m for m in sys.modules if m in {HEAVY!r})))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_cli_and_pipeline_import_no_heavy_library():
+    assert _loaded_after("import micronav.cli, micronav.pipeline") == []
+
+
+def test_help_parser_imports_nothing_numeric():
+    """``micronav --help`` builds the parser only: not even numpy (it is instant)."""
+    code = "import micronav.cli as c\nc._parser()"
+    probe = f"{code}\nimport sys\nprint(sorted(m for m in ('numpy', 'scipy', 'numba', 'pydantic') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("module", ["micronav.io.results", "micronav.evaluation.plots", "micronav.core.rotations",
+                                    "micronav.simulation.imu", "micronav.simulation.gnss_errors"])
+def test_output_and_simulation_modules_import_light(module):
+    assert _loaded_after(f"import {module}") == []
+
+
+@pytest.mark.parametrize("n", [1, 2, 5000])
+def test_gm_recursion_is_lfilter_bit_for_bit(n):
+    """The oscillator's flicker bank runs ``g[1:] = lfilter([1], [1, -phi], w, zi=[phi g0])``
+    as ``_kernels.gm_recursion`` with sq = 1 (simulation/gnss_errors.py): the same
+    operations in the same order, so the same bits."""
+    from scipy.signal import lfilter
+
+    from micronav.simulation import _kernels
+
+    rng = np.random.default_rng(n)
+    for phi in (0.0, 0.3, 0.999999, 1.0 - 2.0**-40):
+        g0 = float(rng.normal())
+        w = rng.normal(size=n) * 1e-12
+        ref, _ = lfilter([1.0], [1.0, -phi], w, zi=[phi * g0])
+        x = np.empty((n + 1, 1))
+        x[0, 0], x[1:, 0] = g0, w
+        _kernels.gm_recursion(x, phi, 1.0)
+        np.testing.assert_array_equal(x[1:, 0], ref)  # exact: 0 ulp
+
+
+def test_oscillator_flicker_bank_matches_lfilter(monkeypatch):
+    """simulate_oscillator with a flicker term equals the same draws pushed through scipy's
+    lfilter (the code before issue 14), exactly."""
+    from scipy.signal import lfilter
+
+    from micronav.simulation import gnss_errors as ge
+
+    osc = ge.oscillator_preset("tcxo")
+    assert osc.h_m1 > 0.0
+    n, dt = 3001, 0.1
+    got = ge.simulate_oscillator(n, dt, osc, np.random.default_rng(5), 1e-4, 1e-9)
+
+    # the same computation with lfilter in place of the kernel
+    def via_lfilter(x, phi, sq):
+        assert sq == 1.0 and x.shape[1] == 1
+        y, _ = lfilter([1.0], [1.0, -phi], x[1:, 0], zi=[phi * x[0, 0]])
+        x[1:, 0] = y
+
+    monkeypatch.setattr(ge._nb, "gm_recursion", via_lfilter)
+    ref = ge.simulate_oscillator(n, dt, osc, np.random.default_rng(5), 1e-4, 1e-9)
+    np.testing.assert_array_equal(got.bias_s, ref.bias_s)
+    np.testing.assert_array_equal(got.drift, ref.drift)
