@@ -10,7 +10,9 @@ velocity with the body fixed in ECEF, whose IMU increments are exact (3-point Ga
 on the gravity along the line), and satellites on circular arcs about the Earth's centre.
 """
 
+import dataclasses
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -23,7 +25,11 @@ from micronav.core.units import C_LIGHT, DEG
 from micronav.estimation import main_filter as mf
 from micronav.estimation import strapdown
 from micronav.estimation.layout import MICRONAV15
+from micronav.estimation import _geo_kernels as GEO
+from micronav.estimation import measurements
+from micronav.estimation.measurements import altimeter as alt_meas
 from micronav.estimation.measurements.altimeter import AltimeterContext, AltimeterModel
+from micronav.estimation.measurements.base import Linearized, kernel_columns
 from micronav.estimation.measurements.pseudorange import ChannelContext, PseudorangeModel
 from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
 
@@ -515,14 +521,56 @@ def test_altimeter_samples_join_the_next_gnss_epoch():
     assert abs(res.alt_bias_m[-1] - 1.5) < 0.1
 
 
+@dataclass(frozen=True)
+class _HeightOfB:
+    """A scalar model for the tests: the geodetic height of B, with the altimeter's row kernel
+    over a zero terrain (what a barometric height would be). Registered by the test below."""
+
+    name: str = "test_height_of_b"
+
+    def linearize(self, ctx):
+        z, sigma = ctx.sample
+        lat, lon, h = GEO.ecef_to_geodetic(ctx.nav.pos_e)
+        H = np.zeros(L.n)
+        y, R = alt_meas.row_kernel(lat, lon, h, 0.0, np.zeros(3), float(ctx.nav.alt_bias_m), z, sigma, 0.0,
+                                   kernel_columns(L), H)
+        return Linearized(self.name, y, H, R)
+
+
+def test_a_registered_scalar_model_runs_like_the_altimeter(monkeypatch):
+    """A new measurement is a model plus one registry line: the height of B as a registered
+    scalar model gives the filter the altimeter's result over a zero terrain (same rows, same
+    node, after the GNSS; the altimeter's bias state has zero sigma, so its column is inert),
+    and an unregistered model is refused."""
+    monkeypatch.setattr(measurements, "REGISTRY", measurements.REGISTRY + (
+        measurements.Registration("test_height_of_b", alt_meas, measurements.GROUP_SCALAR, "main"),))
+    t, pos, vel, C, imu, obs = _ideal_case(10.0)
+    t_s = obs.t[::4]
+    _, _, h = earth.ecef_to_geodetic(pos[np.rint(t_s * 200).astype(int)])
+    z = h + 0.4 * np.random.default_rng(7).standard_normal(len(t_s))
+    cfg = mf.MainFilterConfig.from_imu_spec(imu_preset("navigation"), lever_gnss_b=tuple(LEVER_GNSS), alt_bias_sigma=0.0,
+                                            alt_floor_m=0.0, **CORE)
+    args = (imu, obs, None, strapdown.NavState(pos[0], vel[0], C), P0_NAV, cfg)
+    a = mf.run_main_filter(*args, clock=(3.0e4, 2.0), scalars=[(_HeightOfB(), t_s, list(zip(z, np.full(len(z), 0.4))))])
+    args = (imu, obs, (t_s, z, np.full(len(z), 0.4))) + args[3:]
+    b = mf.run_main_filter(*args, clock=(3.0e4, 2.0), terrain=lambda lat, lon: 0.0)
+    assert a.scalar_used.sum() == b.alt_used.sum() == len(t_s) and a.alt_used.sum() == 0
+    # the same arithmetic on the same numbers: equal to far below the rounding of a position
+    # (1e-9 m is ~1000 ulps of an ECEF coordinate); a wrong row or node shows as centimetres
+    np.testing.assert_allclose(a.pos_e, b.pos_e, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.nis, b.nis, rtol=1e-12)
+    np.testing.assert_allclose(a.nis_scalar, b.nis_alt, rtol=1e-12)
+    with pytest.raises(ValueError, match="not registered"):
+        mf.run_main_filter(*args[:2], None, *args[3:], clock=(3.0e4, 2.0),
+                           scalars=[(dataclasses.replace(_HeightOfB(), name="nobody"), t_s[:1], [(1.0, 1.0)])])
+
+
 # ----------------------------------------------------------------------------- numba kernels vs numpy references
-from micronav.estimation import _geo_kernels as GEO  # noqa: E402
 from micronav.estimation import kalman_update as KU  # noqa: E402
 from micronav.estimation import propagation as PG  # noqa: E402
 from micronav.estimation.integrity import epoch_test  # noqa: E402
 from micronav.estimation.measurements.pseudorange import pseudorange_rows  # noqa: E402
 from micronav.estimation.measurements.pseudorange_rate import pseudorange_rate_rows  # noqa: E402
-from micronav.estimation.measurements.base import kernel_columns  # noqa: E402
 from reference import estimation as oracle  # noqa: E402
 from _tolerance import EPS  # noqa: E402
 from micronav.estimation.integrity import FdeConfig, epoch_consistency  # noqa: E402

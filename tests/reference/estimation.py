@@ -459,8 +459,10 @@ class ReferenceMainFilter(MainFilter):
         self.t = float(t[-1])
         return nav
 
-    def correct(self, obs: GnssObservations | None = None, epochs=(), alt=()) -> UpdateStats:
-        """:meth:`MainFilter.correct` step by step in numpy."""
+    def correct(self, obs: GnssObservations | None = None, epochs=(), alt=(), scalars=()) -> UpdateStats:
+        """:meth:`MainFilter.correct` step by step in numpy (no scalar models)."""
+        if scalars:
+            raise NotImplementedError("the numpy oracle has no registered scalar models")
         epochs = tuple(epochs)
         alt = tuple(alt)
         if alt and self.altimeter is None:
@@ -646,8 +648,8 @@ class ReferenceMainFilter(MainFilter):
             self._slot_seen[slot_ch[has]] = t
 
 
-def walk_per_node(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, gnss, alt, out_nav, out_ep,
-                  out_ho, cnt, correction_node, finish_correction, handover_node) -> None:
+def walk_per_node(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, ev_sc, gnss, alt, out_nav,
+                  out_ep, out_ho, cnt, correction_node, finish_correction, handover_node) -> None:
     """The per-node Python loop over the event nodes that the compiled event loop
     (``main_filter.loop_kernel``) replaced: predict to the node, correct, store (the ``walk``
     of ``main_filter.driver._run``)."""
@@ -662,15 +664,15 @@ def walk_per_node(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_
             vel[j_prev + 1 : j + 1] = nav.vel_f[local]
             Cs[j_prev + 1 : j + 1] = nav.C_f_b[local]
             j_prev = j
-        if j in ev_gnss or j in ev_alt:
+        if j in ev_gnss or j in ev_alt or j in ev_sc:
             correction_node(j)
         handover_node(j)
 
 
 def run_main_filter_reference(imu, gnss, altimeter, nav0, P0, config, handover_times=None, terrain=None, clock=None,
-                              accel_bias_b=None, gyro_bias_b=None, filter_cls=ReferenceMainFilter):
+                              accel_bias_b=None, gyro_bias_b=None, filter_cls=ReferenceMainFilter, scalars=None):
     """:func:`micronav.estimation.main_filter.run_main_filter` through the per-node loop
     :func:`walk_per_node` with ``filter_cls`` (default the numpy :class:`ReferenceMainFilter`;
     ``MainFilter``: the same kernels node by node, the oracle of the compiled event loop)."""
     return driver._run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock, accel_bias_b,
-                       gyro_bias_b, filter_cls, walk_per_node)
+                       gyro_bias_b, filter_cls, walk_per_node, scalars)

@@ -178,10 +178,11 @@ def innovation_covariance(H, P, R):
 EPOCH_OK, EPOCH_REJECTED, EPOCH_COAST, EPOCH_NO_GNSS = 0, 1, 2, 3
 #: per-row codes of the pseudoranges in :func:`epoch_update` (beyond USED / GATED / INVALID)
 QUARANTINED, ALARMED, EXCLUDED, NOT_PROCESSED = 2, 3, 4, 5
-#: index of the entries of the ``stats`` output of :func:`epoch_update`
+#: index of the entries of the ``stats`` output of :func:`epoch_update` (``ST_SC_*``: the registered
+#: scalar models of :mod:`micronav.estimation.measurements`, processed by the fused correction)
 (ST_PR_USED, ST_PR_REJ, ST_PRR_USED, ST_PRR_REJ, ST_ALT_USED, ST_ALT_REJ, ST_NIS, ST_PR_EXCL, ST_PRR_DISC, ST_T,
- ST_NIS_PR, ST_NIS_PRR, ST_NIS_ALT) = range(13)
-N_STATS = 13
+ ST_NIS_PR, ST_NIS_PRR, ST_NIS_ALT, ST_SC_USED, ST_SC_REJ, ST_NIS_SC) = range(16)
+N_STATS = 16
 
 
 @njit(cache=True)

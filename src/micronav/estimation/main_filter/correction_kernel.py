@@ -1,7 +1,8 @@
 """The fused correction of one main-filter node (spec section 5): the rows of every
 measurement of the node (the pseudoranges and rates of one receiver epoch, the altimeter
-samples joining it), the epoch update of :mod:`micronav.estimation.kalman_update` and the
-delayed clock state, in one compiled call (:func:`_correct_kernel`; the Python side of the
+samples joining it), the epoch update of :mod:`micronav.estimation.kalman_update`, the rows
+of the registered scalar models at the node (formed by their ``linearize`` before the call)
+and the delayed clock state, in one compiled call (:func:`_correct_kernel`; the Python side of the
 node is :meth:`~.filter.MainFilter._node_fast`)."""
 
 from __future__ import annotations
@@ -10,7 +11,16 @@ import numpy as np
 from numba import njit
 
 from micronav.estimation import measurements
-from micronav.estimation.kalman_update import ALARMED, _epoch_kernel
+from micronav.estimation.kalman_update import (
+    ALARMED,
+    ST_NIS,
+    ST_NIS_SC,
+    ST_SC_REJ,
+    ST_SC_USED,
+    USED,
+    _epoch_kernel,
+    _sequential_kernel,
+)
 
 #: the row kernels of the main filter's registered models (:data:`~.measurements.REGISTRY`)
 _pr_rows_kernel = measurements.kernel("pseudorange")
@@ -29,8 +39,8 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
                     slot_sigma2, slot_seen, bias_sigma_m, bias_iono_m, quar_ch, alt_hgeo, alt_lat, alt_lon,
                     alt_terrain, alt_meas, alt_sigma, alt_lever_e, alt_floor, pr_floor, prr_floor, scaling, mask,
                     mean_rate, use_rates, gate2, min_sat, fde_on, chi2_tab, w_thr, max_excl, cusum_k, cusum_h,
-                    bias_zthr, g_pos, g_neg, pr_infl, flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, stats,
-                    info):
+                    bias_zthr, g_pos, g_neg, pr_infl, flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, sc_y,
+                    sc_H, sc_R, sc_flag, stats, info):
     S = prn.shape[0]
     n = P.shape[0]
     icb, icp = cols[4], cols[6]
@@ -130,6 +140,19 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
     status = _epoch_kernel(P, dx, y[:m], H[:m], R[:m], prn_r, slot_r, n0, rb, slot_sigma2, quar_r, yr[:mr], Hr[:mr],
                            Rr[:mr], prr_row, prr_ok, ya, Ha, Ra, gate2, min_sat, fde_on, chi2_tab, w_thr, max_excl,
                            cusum_k, cusum_h, bias_zthr, g_pos, g_neg, flag, z, bz, prr_flag, alt_flag, stats)
+    # the rows of the registered scalar models (measurements.GROUP_SCALAR) at this node
+    msc = sc_y.shape[0]
+    if msc > 0:
+        z4 = np.empty(msc)
+        s4 = np.empty(msc)
+        nis = _sequential_kernel(dx, P, sc_H, sc_y, sc_R, gate2, sc_flag, z4, s4)
+        stats[ST_NIS] += nis
+        stats[ST_NIS_SC] += nis
+        for a in range(msc):
+            if sc_flag[a] == USED:
+                stats[ST_SC_USED] += 1.0
+            else:
+                stats[ST_SC_REJ] += 1.0
     n_alarm = 0
     n_quar = 0
     for i in range(m):

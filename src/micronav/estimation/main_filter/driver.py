@@ -14,6 +14,7 @@ from micronav.core import earth
 from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import C_LIGHT
 from micronav.estimation import kalman_update as KU
+from micronav.estimation import measurements
 from micronav.estimation import strapdown
 from micronav.estimation.integrity import EventLog, FilterEvents, gnss_epoch_order, sanitize_imu
 from micronav.estimation.layout import StateLayout
@@ -55,7 +56,8 @@ class MainFilterResult:
     ``pr_excluded`` (E,) pseudoranges excluded by the FDE, ``prr_discarded`` (E,) rates
     discarded (cycle slips, excluded satellites, missed receiver epochs); ``nis_pr``,
     ``nis_prr``, ``nis_alt`` (E,) the NIS per measurement type (dof ``pr_used``,
-    ``prr_used``, ``alt_used``); ``pr_z`` (E, S) the normalised pseudorange innovations before
+    ``prr_used``, ``alt_used``); ``scalar_used``, ``scalar_rejected``, ``nis_scalar`` (E,) the
+    same for the samples of registered scalar models (``run_main_filter(..., scalars=...)``); ``pr_z`` (E, S) the normalised pseudorange innovations before
     the epoch's updates and ``pr_bias_z`` (E, S) the range-bias statistics of the FDE, per
     receiver channel (NaN where none); ``range_bias_m``
     (E, S) the per-channel pseudorange-bias estimates at the GNSS epochs, on the receiver's
@@ -98,6 +100,9 @@ class MainFilterResult:
     nis_pr: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     nis_prr: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     nis_alt: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    scalar_used: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int), repr=False)
+    scalar_rejected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int), repr=False)
+    nis_scalar: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     pr_z: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     pr_bias_z: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     range_bias_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
@@ -124,7 +129,7 @@ def _snap(t_nodes: np.ndarray, times) -> np.ndarray:
 
 def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, nav0: strapdown.NavState, P0,
                     config: MainFilterConfig, handover_times=None, terrain=None, clock=None,
-                    accel_bias_b=None, gyro_bias_b=None) -> MainFilterResult:
+                    accel_bias_b=None, gyro_bias_b=None, scalars=None) -> MainFilterResult:
     """Run the main filter over ``imu`` (raw increments, the filter starts at ``imu.t[0]``).
 
     ``gnss``: receiver epochs (None: none); ``altimeter``: ``(t, height_m, sigma_m)`` arrays
@@ -133,7 +138,13 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
     :func:`initial_covariance`; ``handover_times``: times (s) at which to keep the full state
     and covariance; ``terrain``: callable ``(lat, lon) -> m`` (needed with an altimeter);
     ``clock``: initial (bias m, drift m/s) or None (from the first epoch); initial bias
-    estimates ``accel_bias_b`` (m/s^2), ``gyro_bias_b`` (rad/s), default zero.
+    estimates ``accel_bias_b`` (m/s^2), ``gyro_bias_b`` (rad/s), default zero; ``scalars``:
+    samples of registered scalar measurement models (:mod:`micronav.estimation.measurements`,
+    ``GROUP_SCALAR``), a sequence of ``(model, t, samples)`` with ``t`` (N,) times and
+    ``samples`` N items handed to ``model.linearize`` in a
+    :class:`~micronav.estimation.measurements.base.ScalarContext` (docs/architecture.md,
+    "Adding a measurement"); each is processed at its nearest node, after the GNSS and the
+    altimeter there.
 
     Measurement and handover times are snapped to the nearest 100 Hz node (the context is
     extrapolated over the offset). An altimeter sample is processed with the next GNSS epoch
@@ -148,11 +159,11 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
     Everything done is in ``result.events``.
     """
     return _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock, accel_bias_b, gyro_bias_b,
-                MainFilter, _run_fused)
+                MainFilter, _run_fused, scalars)
 
 
 def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock, accel_bias_b, gyro_bias_b,
-         filter_cls, walk) -> MainFilterResult:
+         filter_cls, walk, scalars=None) -> MainFilterResult:
     """:func:`run_main_filter` with the filter class and the walk over the event nodes given
     (``MainFilter`` and :func:`_run_fused`; the tests' per-node oracle passes its own,
     ``tests/reference/estimation.py``)."""
@@ -210,7 +221,16 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
             if j < 0:
                 raise ValueError(f"handover time {tau} is outside the IMU span [{t_nodes[0]}, {t_nodes[-1]}]")
             ev_hand[int(j)] = ev_hand.get(int(j), 0) + 1
-    events = sorted(set(ev_gnss) | set(ev_alt) | set(ev_hand) | {K - 1})
+    ev_sc: dict[int, list] = {}
+    for model, t_s, samples in scalars or ():
+        measurements.scalar_model(model)  # registered, or ValueError
+        t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
+        if len(samples) != len(t_s):
+            raise ValueError(f"scalars of {model.name!r}: {len(t_s)} times but {len(samples)} samples")
+        for i, j in enumerate(_snap(t_nodes, t_s).tolist()):
+            if j >= 0:
+                ev_sc.setdefault(j, []).append((model, samples[i], float(t_s[i])))
+    events = sorted(set(ev_gnss) | set(ev_alt) | set(ev_hand) | set(ev_sc) | {K - 1})
 
     n_ch = gnss.prn.shape[1] if gnss is not None else 0
     slots = max(config.range_bias_slots, n_ch) if (config.range_bias_enabled and n_ch) else 0
@@ -266,7 +286,8 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
         cp = flt.checkpoint()
         ks = ev_gnss.get(j, ())
         ia = ev_alt.get(j)
-        stats = flt.correct(gnss, ks, () if ia is None else [(h_alt[i], s_alt[i], t_alt[i]) for i in ia])
+        stats = flt.correct(gnss, ks, () if ia is None else [(h_alt[i], s_alt[i], t_alt[i]) for i in ia],
+                            ev_sc.get(j, ()))
         finish_correction(j, cp, stats, ks)
 
     def handover_node(j: int) -> None:
@@ -281,7 +302,7 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
 
     if not flt._structured:  # the compiled loop's propagation needs the block structure of LAYOUT
         raise ValueError("the main filter's error dynamics lost the block structure of LAYOUT")
-    walk(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, gnss, (t_alt, h_alt, s_alt)
+    walk(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, ev_sc, gnss, (t_alt, h_alt, s_alt)
          if altimeter is not None else None, (pos, vel, Cs), (ep_node, ep_st, ep_x, ep_sig, ep_bias, ep_z, ep_bz),
          (ho_t, ho_pos, ho_vel, ho_C, ho_x, ho_P), cnt, correction_node, finish_correction, handover_node)
 
@@ -305,12 +326,13 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
         handover_alt_bias_m=hx[:, 9], handover_P=ho_P,
         events=flt.events.freeze(), pr_excluded=ints("pr_excluded"), prr_discarded=ints("prr_discarded"),
         nis_pr=st[:, col["nis_pr"]], nis_prr=st[:, col["nis_prr"]], nis_alt=st[:, col["nis_alt"]],
+        scalar_used=ints("scalar_used"), scalar_rejected=ints("scalar_rejected"), nis_scalar=st[:, col["nis_scalar"]],
         range_bias_m=ep_bias[:ne], pr_z=ep_z[:ne], pr_bias_z=ep_bz[:ne],
     )
 
 
-def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, gnss, alt, out_nav,
-               out_ep, out_ho, cnt, correction_node, finish_correction, handover_node) -> None:
+def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, ev_sc, gnss, alt,
+               out_nav, out_ep, out_ho, cnt, correction_node, finish_correction, handover_node) -> None:
     """Walk the events in :func:`.loop_kernel.run_events`, doing in Python the nodes it hands
     back (the same arithmetic, in the same order, as a per-node loop over
     :meth:`MainFilter.predict` and :meth:`MainFilter.correct`: bit-identical results,
@@ -323,6 +345,7 @@ def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev
     ev_a0 = np.zeros(n_ev, dtype=np.int64)
     ev_a1 = np.zeros(n_ev, dtype=np.int64)
     ev_h = np.zeros(n_ev, dtype=np.int64)
+    ev_s = np.zeros(n_ev, dtype=np.int64)
     alt_list = []
     for i, j in enumerate(events):
         ks = ev_gnss.get(j)
@@ -334,6 +357,7 @@ def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev
             alt_list.extend(ia)
         ev_a1[i] = len(alt_list)
         ev_h[i] = ev_hand.get(j, 0)
+        ev_s[i] = len(ev_sc.get(j, ()))
     # the prediction's held-sample widening per event interval (as MainFilter.predict forms it)
     has_fill = np.zeros(n_ev, dtype=np.bool_)
     gap = np.zeros(n_ev)
@@ -435,7 +459,7 @@ def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev
         g_pos, g_neg = (mon.g_pos, mon.g_neg) if mon is not None else (_NO_CUSUM, _NO_CUSUM)
         iv[LK.IV_JPREV] = j_reached
         code, i = LK.run_events(
-            i, events_a, ev_k, ev_a0, ev_a1, ev_h, nodes, imu_t, imu_dth, imu_dv, has_fill, gap,
+            i, events_a, ev_k, ev_a0, ev_a1, ev_h, ev_s, nodes, imu_t, imu_dth, imu_dv, has_fill, gap,
             (flt.pos_e, flt.vel_e, flt.C_e_b, flt.omega_ib_b), (flt.ba, flt.bg, flt._sc, flt.range_bias, prev),
             flt.P, flt.dx, (flt.slot_prn.astype(np.int64), flt._slot_sigma2, flt._slot_seen, cache_prn, cache_slot),
             (chp[0], chp[1], chp[2]), fs, iv, flt._g, flt._grad, flt._grad_at, flt._F0, flt._q, cf, ci, flt._cols,

@@ -39,11 +39,14 @@ from micronav.estimation.main_filter.state import (
 )
 from micronav.estimation.measurements import pseudorange as pr_meas
 from micronav.estimation.measurements import pseudorange_rate as prr_meas
-from micronav.estimation.measurements.base import kernel_columns
+from micronav.estimation import measurements
+from micronav.estimation.measurements.base import ScalarContext, kernel_columns
 from micronav.estimation.measurements.altimeter import AltimeterContext, AltimeterModel
 from micronav.estimation.measurements.pseudorange import PseudorangeModel
 from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
 from micronav.estimation.terrain_grid import TerrainGrid
+
+_NO_SCALARS = (np.zeros(0), np.zeros((0, 0)), np.zeros(0))
 
 
 class MainFilter(RangeBiasSlots):
@@ -330,28 +333,48 @@ class MainFilter(RangeBiasSlots):
         """Gated scalar update with one altimeter sample (height above terrain, its sigma)."""
         return self.correct(alt=((height_m, sigma_m, t_meas),))
 
-    def correct(self, obs: GnssObservations | None = None, epochs=(), alt=()) -> UpdateStats:
+    def correct(self, obs: GnssObservations | None = None, epochs=(), alt=(), scalars=()) -> UpdateStats:
         """Every correction at the current node (no feedback yet): for each receiver epoch
         ``k`` in ``epochs`` of ``obs`` its pseudoranges then its rates, after the satellite FDE
         (:mod:`~micronav.estimation.integrity`); then the altimeter samples ``alt``, each
-        ``(height_m, sigma_m, t_meas)`` -- spec 5's m + 1 sequential scalar updates."""
+        ``(height_m, sigma_m, t_meas)`` -- spec 5's m + 1 sequential scalar updates; then the
+        samples ``scalars`` of registered scalar models, each ``(model, sample, t_meas)``
+        (:func:`micronav.estimation.measurements.scalar_model`)."""
         epochs = tuple(epochs)
         alt = tuple(alt)
+        scalars = tuple(scalars)
         if alt and self.altimeter is None:
             raise ValueError("altimeter update needs a terrain: MainFilter(..., terrain=callable(lat, lon))")
         if not epochs:
-            return self._node_fast(None, -1, alt)
+            return self._node_fast(None, -1, alt, scalars)
         if len(epochs) == 1:
-            return self._node_fast(obs, int(epochs[0]), alt)
+            return self._node_fast(obs, int(epochs[0]), alt, scalars)
         stats = UpdateStats()
         for i, k in enumerate(epochs):
-            stats = stats.plus(self._node_fast(obs, int(k), alt if i == len(epochs) - 1 else ()))
+            last = i == len(epochs) - 1
+            stats = stats.plus(self._node_fast(obs, int(k), alt if last else (), scalars if last else ()))
         return stats
 
-    def _node_fast(self, obs, k: int, alt) -> UpdateStats:
-        """:meth:`correct` for one receiver epoch (or none: ``obs`` None) and the altimeter
-        samples joining it, through the fused kernel
-        :func:`micronav.estimation.CK._correct_kernel` (the twin of :meth:`_epoch`)."""
+    def _scalar_rows(self, scalars):
+        """Rows ``(y, H (m, n), R)`` of the samples of registered scalar models (each model's
+        ``linearize`` of a :class:`~micronav.estimation.measurements.base.ScalarContext`)."""
+        m = len(scalars)
+        y, H, R = np.empty(m), np.zeros((m, self.n)), np.empty(m)
+        i = 0
+        for model, sample, tm in scalars:
+            measurements.scalar_model(model)
+            lin = model.linearize(ScalarContext(self.context(tm), sample))
+            if lin is None:
+                continue
+            h = np.asarray(lin.H, dtype=float)
+            y[i], H[i, : h.shape[0]], R[i] = lin.y, h, lin.R
+            i += 1
+        return y[:i], np.ascontiguousarray(H[:i]), R[:i]
+
+    def _node_fast(self, obs, k: int, alt, scalars=()) -> UpdateStats:
+        """:meth:`correct` for one receiver epoch (or none: ``obs`` None), the altimeter samples
+        joining it and the scalar samples of the node, through the fused kernel
+        :func:`.correction_kernel._correct_kernel`."""
         cfg = self.config
         mon = self.monitor
         has = obs is not None
@@ -426,6 +449,7 @@ class MainFilter(RangeBiasSlots):
         prr_flag_ch = np.empty(S, dtype=np.int8)
         slip_ch = np.empty(S, dtype=bool)
         alt_flag = np.empty(ma, dtype=np.int8)
+        sc_y, sc_H, sc_R = self._scalar_rows(scalars) if scalars else _NO_SCALARS
         st = np.empty(KU.N_STATS)
         info = np.zeros(5, dtype=np.int64)
         g_pos, g_neg = (mon.g_pos, mon.g_neg) if mon is not None else (_NO_CUSUM, _NO_CUSUM)
@@ -444,7 +468,7 @@ class MainFilter(RangeBiasSlots):
             cfg.prr_clock_mean_rate, cfg.use_pseudorange_rate, gate2, cfg.min_satellites, on, self._chi2,
             fde.w_threshold if on else 0.0, fde.max_exclusions if on else 0, fde.cusum_k if on else 0.0,
             fde.cusum_h if on else math.inf, fde.bias_z if on else math.inf, g_pos, g_neg, self._pr_infl, flag_ch, z_ch,
-            bz_ch, prr_flag_ch, slip_ch, alt_flag, st, info)
+            bz_ch, prr_flag_ch, slip_ch, alt_flag, sc_y, sc_H, sc_R, np.empty(len(sc_y), dtype=np.int8), st, info)
         if not has:
             return _stats(st)
         return self._node_post(obs, k, t, status, interval, tp, prn, slot_ch, quar_ch, flag_ch, z_ch, bz_ch, slip_ch,

@@ -9,7 +9,7 @@ for as many consecutive nodes as it can, and hands a node back to Python (the ex
 below) when it needs what only the Python side does: an event to log, a satellite to
 quarantine or re-admit, a range-bias slot to assign or retire, the clock to initialise, the
 gravity gradient to refresh, several receiver epochs or an altimeter sample without a grid
-terrain at one node, a non-finite correction to undo. Python then runs that node through
+terrain at one node, a sample of a registered scalar model, a non-finite correction to undo. Python then runs that node through
 the ordinary per-node code (``MainFilter.correct`` and friends) and calls the kernel again
 from the next node. Every arithmetic operation is the one the Python path performs, in the
 same order, so both paths give bit-identical results (``tests/test_main_filter_fused.py``).
@@ -77,12 +77,15 @@ def _store_stats(st, row):
     row[4] = float(int(st[KU.ST_ALT_USED]))
     row[5] = float(int(st[KU.ST_ALT_REJ]))
     row[6] = st[KU.ST_NIS]
-    row[7] = float(int(st[KU.ST_PR_USED] + st[KU.ST_PRR_USED] + st[KU.ST_ALT_USED]))
+    row[7] = float(int(st[KU.ST_PR_USED] + st[KU.ST_PRR_USED] + st[KU.ST_ALT_USED] + st[KU.ST_SC_USED]))
     row[8] = float(int(st[KU.ST_PR_EXCL]))
     row[9] = float(int(st[KU.ST_PRR_DISC]))
     row[10] = st[KU.ST_NIS_PR]
     row[11] = st[KU.ST_NIS_PRR]
     row[12] = st[KU.ST_NIS_ALT]
+    row[13] = float(int(st[KU.ST_SC_USED]))
+    row[14] = float(int(st[KU.ST_SC_REJ]))
+    row[15] = st[KU.ST_NIS_SC]
 
 
 @njit(cache=True)
@@ -165,7 +168,7 @@ def _predict(k0, k1, imu_t, imu_dth, imu_dv, has_fill, gap, pos, vel, C, ba, bg,
 
 
 @njit(cache=True)
-def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dth, imu_dv, has_fill, gap,
+def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, ev_sc, nodes, imu_t, imu_dth, imu_dv, has_fill, gap,
                nav, est, P, dx, slots, chprev, fs, iv, g_e, grad, grad_at, F0, q, cf, ci, cols, chi2_tab,
                omega_e, gnss, alt, terr, out_nav, out_ep, out_ho, buf):
     """Walk events i0, i0+1, ... (see the module docstring); return (exit code, event index)."""
@@ -198,6 +201,9 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
     quar = np.zeros(S, dtype=np.bool_)
     no_slot = np.full(S, -1, dtype=np.int64)
     nan_row = np.full(S, np.nan)
+    no_sc_y = np.zeros(0)
+    no_sc_H = np.zeros((0, n))
+    no_sc_flag = np.zeros(0, dtype=np.int8)
     for idx in range(i0, events.shape[0]):
         j = events[idx]
         jp = iv[IV_JPREV]
@@ -213,9 +219,10 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
             iv[IV_JPREV] = j
         k = ev_k[idx]
         a0, a1 = ev_alt0[idx], ev_alt1[idx]
-        if k != -1 or a1 > a0:
+        if k != -1 or a1 > a0 or ev_sc[idx] > 0:
             # ---- the pre-conditions of the fused correction (else Python does the node)
-            if k < 0 or (a1 > a0 and (flags & FL_GRID) == 0) or (flags & (FL_CLOCK | FL_CHPREV)) != (FL_CLOCK | FL_CHPREV) \
+            if k < 0 or ev_sc[idx] > 0 or (a1 > a0 and (flags & FL_GRID) == 0) \
+                    or (flags & (FL_CLOCK | FL_CHPREV)) != (FL_CLOCK | FL_CHPREV) \
                     or (flags & FL_EXCL) != 0:
                 return EXIT_PRE, idx
             if a1 > a0 and (flags & FL_ALT) == 0:
@@ -295,7 +302,8 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, nodes, imu_t, imu_dt
                 slot_sigma2, slot_seen, bias_sigma, bias_iono, quar, a_h, a_lat, a_lon, a_ter, a_meas, a_sig,
                 lever_e, alt_floor, pr_floor, prr_floor, scaling != 0, mask, mean_rate != 0, use_rates != 0, gate2,
                 min_sat, mon_on, chi2_tab, w_thr, max_excl, cusum_k, cusum_h, bias_zthr, g_pos, g_neg, pr_infl,
-                flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, st, info)
+                flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, no_sc_y, no_sc_H, no_sc_y, no_sc_flag, st,
+                info)
             ex_f[1] = interval
             iv[IV_EXIT_K] = k
             # ---- the post-conditions (else Python finishes the node)

@@ -70,7 +70,8 @@ class UpdateStats(NamedTuple):
     the NIS (sum of squared normalised innovations of the used ones) with its dof, the
     pseudoranges excluded by the FDE (quarantined satellites, epoch exclusions, rejected
     epochs) and the rates discarded (across a cycle slip, an excluded satellite, or a missed
-    receiver epoch)."""
+    receiver epoch); the used and gated-out samples of the registered scalar models and their
+    NIS."""
 
     pr_used: int = 0
     pr_rejected: int = 0
@@ -85,16 +86,21 @@ class UpdateStats(NamedTuple):
     nis_pr: float = 0.0
     nis_prr: float = 0.0
     nis_alt: float = 0.0
+    scalar_used: int = 0
+    scalar_rejected: int = 0
+    nis_scalar: float = 0.0
 
     def plus(self, other: "UpdateStats") -> "UpdateStats":
         return UpdateStats(*(a + b for a, b in zip(self, other)))
 
 
 def _stats(st: np.ndarray) -> "UpdateStats":
-    """UpdateStats from the ``stats`` output of :func:`._kernels.epoch_update`."""
-    used = int(st[KU.ST_PR_USED] + st[KU.ST_PRR_USED] + st[KU.ST_ALT_USED])
+    """UpdateStats from the ``stats`` output of the fused correction (``ST_*`` of
+    :mod:`micronav.estimation.kalman_update`)."""
+    used = int(st[KU.ST_PR_USED] + st[KU.ST_PRR_USED] + st[KU.ST_ALT_USED] + st[KU.ST_SC_USED])
     return UpdateStats(int(st[KU.ST_PR_USED]), int(st[KU.ST_PR_REJ]), int(st[KU.ST_PRR_USED]), int(st[KU.ST_PRR_REJ]),
                        int(st[KU.ST_ALT_USED]), int(st[KU.ST_ALT_REJ]), float(st[KU.ST_NIS]), used,
                        int(st[KU.ST_PR_EXCL]), int(st[KU.ST_PRR_DISC]), float(st[KU.ST_NIS_PR]), float(st[KU.ST_NIS_PRR]),
-                       float(st[KU.ST_NIS_ALT]))
+                       float(st[KU.ST_NIS_ALT]), int(st[KU.ST_SC_USED]), int(st[KU.ST_SC_REJ]),
+                       float(st[KU.ST_NIS_SC]))
 

@@ -68,3 +68,13 @@ def registered(name: str) -> Registration:
 def kernel(name: str):
     """The compiled row kernel of the registered model ``name``."""
     return registered(name).kernel
+
+
+def scalar_model(model) -> Registration:
+    """The registration of ``model`` (an object with ``name`` and ``linearize(ScalarContext)``)
+    if it is a registered main-filter scalar model, else ValueError."""
+    r = registered(getattr(model, "name", repr(model)))
+    if r.group != GROUP_SCALAR or r.filter != "main":
+        raise ValueError(f"measurement {r.name!r} is registered as group {r.group} of the {r.filter!r} filter, not as "
+                         f"a main-filter scalar (GROUP_SCALAR)")
+    return r

@@ -17,7 +17,7 @@ how the filter processes them, in :data:`micronav.estimation.measurements.REGIST
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -33,6 +33,15 @@ class Linearized:
     y: float
     H: np.ndarray
     R: float
+
+
+class ScalarContext(NamedTuple):
+    """What the main filter hands a registered scalar model's ``linearize``: its nav context
+    (:class:`micronav.estimation.main_filter.NavContext`, at the sample's time) and the
+    ``sample`` as the caller gave it to ``run_main_filter(..., scalars=...)``."""
+
+    nav: object
+    sample: object
 
 
 class MeasurementModel(Protocol):
