@@ -12,8 +12,8 @@
 
 The same tolerance and the same one-line errors as the RINEX 2 readers (module doc of
 :mod:`micronav.gnss.rinex`, docs/gnss.md "Reading files"). georinex is the reference in the
-tests, not the reader: its ``obs3`` keeps epoch times in whole nanoseconds from a float, and it
-has no error naming a line.
+tests, not the reader: it has no error naming a line, and georinex 1.16 leaves every value of
+the Galileo records of ``tests/data/rinex3/BRDM00DLR_S_20230730000_01D_MN.rnx`` NaN.
 """
 
 from __future__ import annotations
