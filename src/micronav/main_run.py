@@ -167,6 +167,7 @@ def write_outputs(main: MainRun, truth, out_dir) -> None:
     rows = [("position", main.err_pos_n, MF.pos, 1.0, "m"), ("velocity", main.err_vel_n, MF.vel, 1.0, "m/s"),
             ("attitude", main.err_att_n, MF.att, 1 / DEG, "deg")]
     fig, axs = plt.subplots(3, 3, figsize=(13, 9), sharex=True)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.06, top=0.97, wspace=0.25, hspace=0.15)
     names = ("north", "up", "east")
     for i, (label, err, blk, sc, unit) in enumerate(rows):
         # 1-sigma rotated into the normal frame: sqrt of diag(C P C^T) of the block
@@ -186,6 +187,6 @@ def write_outputs(main: MainRun, truth, out_dir) -> None:
         ax.set_xlabel("flight time, s")
     del k
     tmp = out_dir / "main_filter.tmp.png"
-    fig.savefig(tmp, dpi=100, bbox_inches="tight")
+    fig.savefig(tmp, dpi=100)  # margins set above: no tight-bbox layout pass
     plt.close(fig)
     tmp.replace(out_dir / "main_filter.png")

@@ -116,9 +116,12 @@ def bundle_collection(t: np.ndarray, lines: np.ndarray, bins: int = PLOT_BINS, *
 
 
 def _save(fig, path: Path) -> Path:
+    """Save at :data:`SAVE_DPI` with the margins the figure set (``subplots_adjust``): no
+    ``bbox_inches="tight"``, whose extra layout pass over every tick label costs a fifth of
+    the figure's time."""
     plt = pyplot()
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=SAVE_DPI, bbox_inches="tight")
+    fig.savefig(tmp, dpi=SAVE_DPI)
     plt.close(fig)
     tmp.replace(path)
     return path
@@ -133,6 +136,7 @@ def session_error_figure(sessions: list[SessionErrors], field: str, limit: float
     every session."""
     plt = pyplot()
     fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.07, top=0.955, hspace=0.15)
     n = min(len(s.t) for s in sessions)
     stack = np.stack([getattr(s, field)[:n] for s in sessions])  # (S, n, 3)
     t = sessions[0].t[:n]
@@ -163,6 +167,7 @@ def sessions_envelope_figure(t0: np.ndarray, sessions: list[SessionErrors], limi
     """Worst |error| of each session against its start time: APC position and velocity."""
     plt = pyplot()
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.09, top=0.98, hspace=0.15)
     pos = np.array([np.abs(s.apc_pos_ksk).max(axis=0) for s in sessions]) * 1e3
     los = np.array([np.abs(s.apc_pos_los).max() for s in sessions]) * 1e3
     vel = np.array([np.abs(s.vel_ksk).max(axis=0) for s in sessions]) * 1e3
