@@ -85,3 +85,48 @@ def test_oscillator_flicker_bank_matches_lfilter(monkeypatch):
     ref = ge.simulate_oscillator(n, dt, osc, np.random.default_rng(5), 1e-4, 1e-9)
     np.testing.assert_array_equal(got.bias_s, ref.bias_s)
     np.testing.assert_array_equal(got.drift, ref.drift)
+
+
+# -- numba's cache directory ---------------------------------------------------------------
+
+def test_numba_cache_fallback_when_nothing_is_writable(tmp_path):
+    from micronav._numba_cache import ensure_writable_cache
+
+    env = {"HOME": str(tmp_path)}
+    got = ensure_writable_cache(tmp_path / "pkg", environ=env, writable=lambda p: False)
+    assert got is not None and "micronav-numba-cache" in got
+    assert env["NUMBA_CACHE_DIR"] == got
+
+
+def test_numba_cache_choice_kept_when_writable_or_set(tmp_path):
+    from micronav._numba_cache import ensure_writable_cache, writable_dir
+
+    env = {}
+    assert ensure_writable_cache(tmp_path / "pkg", environ=env) is None  # in-tree __pycache__ writable
+    assert (tmp_path / "pkg" / "__pycache__").is_dir() and env == {}
+    seen = []
+    # in-tree not writable, the user-wide cache is: numba's own order stands
+    assert ensure_writable_cache(tmp_path / "pkg", environ={"XDG_CACHE_HOME": str(tmp_path / "xdg")},
+                                 writable=lambda p: (seen.append(p), "xdg" in p)[1]) is None
+    assert seen[-1] == str(tmp_path / "xdg" / "numba")
+    env = {"NUMBA_CACHE_DIR": "/somewhere"}  # the user's choice is never overridden
+    assert ensure_writable_cache(tmp_path / "pkg", environ=env, writable=lambda p: False) is None
+    assert env == {"NUMBA_CACHE_DIR": "/somewhere"}
+    (tmp_path / "file.txt").write_text("x")
+    assert not writable_dir(str(tmp_path / "file.txt" / "sub"))  # cannot be made: a file is in the way
+    assert writable_dir(str(tmp_path / "new" / "dir"))
+
+
+def test_kernels_are_cached_in_numba_cache_dir(tmp_path):
+    """A kernel compiled in one process is written to NUMBA_CACHE_DIR (cache=True) and loaded
+    from there, not compiled, by the next."""
+    code = ("import numpy as np\nfrom micronav.simulation import _kernels as k\n"
+            "x = np.zeros((3, 1)); k.gm_recursion(x, 0.5, 1.0)\n"
+            "print(len(k.gm_recursion.stats.cache_hits), len(k.gm_recursion.stats.cache_misses))")
+    env = dict(__import__("os").environ, NUMBA_CACHE_DIR=str(tmp_path / "nb"))
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+            for _ in range(2)]
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr + runs[1].stderr
+    assert runs[0].stdout.split() == ["0", "1"]  # compiled, then saved
+    assert runs[1].stdout.split() == ["1", "0"]  # loaded from the cache
+    assert list((tmp_path / "nb").rglob("*gm_recursion*.nbi"))

@@ -14,3 +14,7 @@ Conventions (defined once, in full, in ``docs/conventions.md``):
 """
 
 __version__ = "0.1.0"
+
+from micronav._numba_cache import ensure_writable_cache as _ensure_writable_cache
+
+_ensure_writable_cache()
