@@ -167,6 +167,24 @@ class CorrectionConfig(_Section):
     node_step: int = Field(20, ge=1, le=1000)
 
 
+class SarConfig(_Section):
+    """The SAR radar of ``micronav sar`` (docs/sar.md): X band (spec 1), a spotlight beam
+    held on the scene for the whole aperture, range-compressed pulses. Defaults: the
+    paper's X-band radar (wavelength 3.2 cm), 300 MHz chirp, a 1 m antenna (Doppler
+    bandwidth 2 v / D = 400 Hz at 200 m/s) and a PRF of 500 Hz above it."""
+
+    wavelength_m: float = Field(0.032, gt=0.005, le=0.3)
+    bandwidth_hz: float = Field(300e6, gt=1e6, le=5e9, description="chirp bandwidth")
+    prf_hz: float = Field(500.0, gt=10.0, le=1e5)
+    antenna_length_m: float = Field(1.0, gt=0.05, le=20.0, description="azimuth length: Doppler bandwidth 2 v / D")
+    window: Literal["rect", "hamming", "hann"] = "rect"
+    aperture_s: float | None = Field(None, gt=0.0, description="aperture from the session start (default the session)")
+    range_oversampling: int = Field(16, ge=4, le=64, description="range bins per c / (2 B)")
+    target_spacing_m: float = Field(100.0, gt=0.0, le=5000.0, description="grid spacing, ground range and along track")
+    patch_cells: int = Field(16, ge=4, le=128, description="patch half-width in resolution cells")
+    pixels_per_cell: int = Field(4, ge=2, le=16)
+
+
 class Scenario(_Section):
     name: str
     description: str = ""
@@ -182,6 +200,7 @@ class Scenario(_Section):
     jammer: JammerSettings = JammerSettings()
     altimeter: AltimeterSettings = AltimeterSettings()
     main_filter: MainFilterSettings = MainFilterSettings()
+    sar: SarConfig = SarConfig()
 
     @field_validator("name")
     @classmethod
