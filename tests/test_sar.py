@@ -271,3 +271,44 @@ def test_grid_parsing_and_target_grid():
     np.testing.assert_allclose(tg[4], scene)
     np.testing.assert_allclose(tg[5] - tg[4], [0.0, 100.0, 0.0], atol=1e-9)  # along track = along the velocity
     np.testing.assert_allclose(tg[7] - tg[4], [0.0, 0.0, 100.0], atol=1e-9)  # ground range away from the radar
+
+
+# --- the command ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--targets", "0x3"], "--targets '0x3': each count must be 1 to 9"),
+    (["--session", "-1"], "--session '-1': expected a session index >= 0 or 'all'"),
+    (["--session", "first"], "--session 'first': expected a session index >= 0 or 'all'"),
+    (["--autofocus", "mapdrift"], "--autofocus 'mapdrift': expected 'pga'"),
+    (["--set", "sar.prf_hz=0"], "key 'sar.prf_hz' = 0: Input should be greater than 10"),
+])
+def test_bad_options_are_one_line_errors(argv, msg, capsys, tmp_path):
+    from micronav import cli
+
+    rc = cli.main(["sar", "ideal", "--out", str(tmp_path / "o"), "--quiet", *argv])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and msg in err
+
+
+def test_command_writes_sar_json_and_figures(tmp_path, capsys):
+    """micronav sar on the ideal scenario (1 s aperture, one target, PGA): every field of
+    the issue for the three trajectories, IRW within 2 % of theory, and a PNG."""
+    from micronav import cli
+
+    out = tmp_path / "sar"
+    rc = cli.main(["sar", "ideal", "--out", str(out), "--targets", "1x1", "--autofocus", "pga", "--quiet",
+                   "--set", "sar.aperture_s=1", "--set", "sessions.max_sessions=1"])
+    assert rc == 0, capsys.readouterr().err
+    doc = json.loads((out / "sar.json").read_text())
+    rows = doc["targets"]
+    assert [r["trajectory"] for r in rows] == ["true", "estimated", "autofocused"]
+    keys = ("irw_azimuth_m", "irw_azimuth_theory_m", "irw_range_m", "irw_range_theory_m", "pslr_azimuth_db",
+            "pslr_range_db", "pslr_theory_db", "islr_azimuth_db", "shift_azimuth_m", "shift_range_m")
+    for r in rows:
+        assert all(math.isfinite(r[k]) for k in keys)
+        assert r["irw_azimuth_m"] == pytest.approx(r["irw_azimuth_theory_m"], rel=0.02)
+        assert r["irw_range_m"] == pytest.approx(r["irw_range_theory_m"], rel=0.02)
+        assert abs(r["pslr_azimuth_db"] - r["pslr_theory_db"]) < 0.5
+    assert (out / doc["figures"][0]).stat().st_size > 10_000
+    assert "results written to" in capsys.readouterr().out

@@ -34,6 +34,9 @@ def _parser() -> argparse.ArgumentParser:
     from micronav import cli_campaign
 
     cli_campaign.register(sub)
+    from micronav.sar import cli as sar_cli
+
+    sar_cli.register(sub)
     return p
 
 
@@ -96,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
 
     handlers = {"scenarios": _cmd_scenarios, "show": _cmd_show, "run": _cmd_run, "gnss": _cmd_gnss}
     handlers.update(cli_campaign.HANDLERS)
+    handlers.setdefault(args.command, getattr(args, "handler", None))  # a registered command's own handler
     try:
         return handlers[args.command](args)
     except KeyboardInterrupt:

@@ -1,0 +1,186 @@
+"""``micronav sar``: point targets of a scenario's session(s) imaged with the true, the
+estimated and (``--autofocus pga``) the autofocused APC trajectory (docs/sar.md).
+
+``register(subparsers)`` adds the command to micronav's parser and sets ``handler``;
+``HANDLERS`` maps the name to it. Parse, call the library, write: no algorithm here. The
+numerical stack is imported by the handler only (``micronav --help`` stays instant).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+#: sessions imaged by ``--session all``: evenly spread over the run, first and last included
+ALL_SAMPLE = 5
+
+
+def register(subparsers) -> None:
+    """Add ``sar`` to an ``argparse`` subparsers object."""
+    p = subparsers.add_parser(
+        "sar", help="point targets focused with the estimated APC trajectory (IRW, PSLR, ISLR, shift)",
+        description="Simulate range-compressed echoes of a grid of point targets around a session's scene centre "
+                    "from the true APC trajectory, focus them by back-projection with the true and the estimated "
+                    "trajectory (and PGA), write sar.json and one PNG per target.")
+    p.add_argument("scenario", help="built-in name or TOML file")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default out/sar/SCENARIO)")
+    p.add_argument("--session", default="0", metavar="K|all",
+                   help=f"session index (default 0) or 'all' ({ALL_SAMPLE} sessions spread over the run)")
+    p.add_argument("--targets", default="3x3", metavar="RxA",
+                   help="target grid: ground-range x along-track counts (default 3x3; spacing sar.target_spacing_m)")
+    p.add_argument("--autofocus", default=None, metavar="pga", help="also autofocus the estimated images: 'pga'")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario override, e.g. sar.aperture_s=2 or sar.window=hamming")
+    p.add_argument("--force", action="store_true", help="replace an existing output directory")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(handler=cmd_sar)
+
+
+def _session_choice(text: str):
+    if text == "all":
+        return "all"
+    try:
+        k = int(text)
+    except ValueError:
+        raise ValueError(f"--session {text!r}: expected a session index >= 0 or 'all'") from None
+    if k < 0:
+        raise ValueError(f"--session {text!r}: expected a session index >= 0 or 'all'")
+    return k
+
+
+def _validate(args) -> tuple:
+    from micronav.sar import session as sar_session
+
+    choice = _session_choice(args.session)
+    grid = sar_session.parse_grid(args.targets)
+    if args.autofocus not in (None, "pga"):
+        raise ValueError(f"--autofocus {args.autofocus!r}: expected 'pga'")
+    return choice, grid
+
+
+def cmd_sar(args) -> int:
+    choice, grid = _validate(args)  # before any work: bad options cost nothing
+    import json
+    import shutil
+    import time
+
+    import numpy as np
+
+    from micronav import __version__, pipeline, scenario
+    from micronav.sar import focus, plots
+    from micronav.sar import session as sar_session
+
+    scn = scenario.resolve_scenario(args.scenario, args.set)
+    out = args.out if args.out is not None else Path("out") / "sar" / scn.name
+    if out.exists() and not args.force:
+        raise FileExistsError(f"output directory {out} exists; choose another --out or pass --force")
+    radar = focus.Radar.from_config(scn.sar)
+    run_scn = scn
+    if choice != "all":  # sessions after K are not needed
+        cap = choice + 1 if scn.sessions.max_sessions is None else min(scn.sessions.max_sessions, choice + 1)
+        run_scn = scn.model_copy(update={"sessions": scn.sessions.model_copy(update={"max_sessions": cap})})
+    progress = not args.quiet
+    t_start = time.monotonic()
+    result = pipeline.execute(run_scn, 0, progress=progress)
+    n = len(result.records)
+    if choice == "all":
+        picks = sorted({int(round(x)) for x in np.linspace(0, n - 1, min(n, ALL_SAMPLE))})
+    else:
+        if choice >= n:
+            raise ValueError(f"--session {choice}: the scenario has {n} session(s) (0 to {n - 1})")
+        picks = [choice]
+    tmp = out.with_name(out.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    rows, sessions, figures = [], [], []
+    for k in picks:
+        rec = result.records[k]
+        images = sar_session.image_session(rec, scn, grid, args.autofocus, progress)
+        rows += sar_session.target_rows(images, radar)
+        sessions.append({"index": int(rec.session.index), "t0_s": float(rec.session.t0),
+                         "n_targets": len(images.targets), "pixel_pulses": images.pixel_pulses,
+                         "echo_mib_per_target": images.echo_bytes / 2**20, "seconds": images.seconds,
+                         "pga_phase_rms_rad": None if images.pga_phase is None
+                         else float(np.sqrt(np.mean(images.pga_phase[images.pga_phase != 0] ** 2)))})
+        for ti in images.targets:
+            name = f"session{rec.session.index:03d}_target{ti.index}.png"
+            title = (f"{scn.name}, session {rec.session.index}, target {ti.index} (ground range "
+                     f"{ti.offset_m[0]:+.0f} m, along track {ti.offset_m[1]:+.0f} m, slant range "
+                     f"{ti.patch.range_m / 1e3:.2f} km)")
+            plots.target_figure(ti, radar, title, tmp / name)
+            figures.append(name)
+    summary = _summary(rows)
+    doc = {"scenario": scn.name, "micronav_version": __version__, "autofocus": args.autofocus,
+           "targets_grid": list(grid), "sar": scn.sar.model_dump(mode="json"), "sessions": sessions,
+           "summary": summary, "targets": rows, "figures": figures, "seconds": time.monotonic() - t_start}
+    (tmp / "sar.json").write_text(json.dumps(doc, indent=2))
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)
+    print(format_summary(scn.name, summary))
+    print(f"results written to {out}")
+    return 0
+
+
+def _summary(rows: list[dict]) -> dict:
+    """Per trajectory the worst over the targets: azimuth IRW broadening against the ideal
+    (true-trajectory) image, PSLR and ISLR change, and the largest shift."""
+    out = {}
+    for name in dict.fromkeys(r["trajectory"] for r in rows):
+        sel = [r for r in rows if r["trajectory"] == name]
+        out[name] = {
+            "irw_azimuth_broadening_max": max(r["irw_azimuth_broadening"] for r in sel),
+            "irw_azimuth_over_theory_max": max(r["irw_azimuth_m"] / r["irw_azimuth_theory_m"] for r in sel),
+            "irw_range_over_theory_max": max(r["irw_range_m"] / r["irw_range_theory_m"] for r in sel),
+            "pslr_azimuth_change_db_max": max(r["pslr_azimuth_change_db"] for r in sel),
+            "pslr_azimuth_db_max": max(r["pslr_azimuth_db"] for r in sel),
+            "islr_azimuth_change_db_max": max(r["islr_azimuth_change_db"] for r in sel),
+            "shift_azimuth_m_max": max(abs(r["shift_azimuth_m"]) for r in sel),
+            "shift_range_m_max": max(abs(r["shift_range_m"]) for r in sel),
+        }
+    return out
+
+
+def format_summary(name: str, summary: dict) -> str:
+    head = (f"{name}: worst over the targets   IRW_az broadening  IRW_az/theory  PSLR_az  dPSLR_az  dISLR_az"
+            "  |shift_az|  |shift_rg|")
+    lines = [head]
+    for traj, s in summary.items():
+        lines.append(f"  {traj:<28} {100 * s['irw_azimuth_broadening_max']:+14.2f} %"
+                     f" {s['irw_azimuth_over_theory_max']:13.4f} {s['pslr_azimuth_db_max']:7.2f} dB"
+                     f" {s['pslr_azimuth_change_db_max']:+6.2f} dB {s['islr_azimuth_change_db_max']:+6.2f} dB"
+                     f" {1e3 * s['shift_azimuth_m_max']:8.1f} mm {1e3 * s['shift_range_m_max']:8.1f} mm")
+    return "\n".join(lines)
+
+
+HANDLERS = {"sar": cmd_sar}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``micronav sar`` alone (same error handling as ``micronav``)."""
+    p = argparse.ArgumentParser(prog="micronav", description="micronav SAR point targets")
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    register(p.add_subparsers(dest="command", required=True))
+    args = p.parse_args(argv)
+    try:
+        return args.handler(args)
+    except KeyboardInterrupt:
+        print("micronav: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the boundary that turns errors into messages
+        from micronav.scenario import ScenarioError
+
+        if args.debug:
+            raise
+        if isinstance(exc, (ScenarioError, ValueError, FileExistsError, FileNotFoundError)):
+            print(f"micronav: {exc}", file=sys.stderr)
+            return 2
+        print(f"micronav: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
