@@ -4,6 +4,7 @@ and the correction (eq. 9-10) against closed-form least squares."""
 import numpy as np
 import pytest
 
+from micronav.core import _kernels as ck
 from micronav.core import earth, rotations
 from micronav.core.types import ImuSamples
 from micronav.estimation import correction, error_model, strapdown
@@ -43,7 +44,7 @@ def test_strapdown_kernel_matches_numpy_reference():
 def test_numba_gravity_matches_core():
     pos = earth.geodetic_to_ecef(0.7, -1.2, 9000.0)
     out = np.empty(3)
-    strapdown._gravity_e_nb(*pos, out)
+    ck.gravity_e_one(*pos, out)  # the compiled gravity the strapdown calls
     np.testing.assert_allclose(out, earth.gravity_e(pos), rtol=1e-15, atol=1e-14)
 
 

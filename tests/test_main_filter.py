@@ -25,7 +25,7 @@ from micronav.core.units import C_LIGHT, DEG
 from micronav.estimation import main_filter as mf
 from micronav.estimation import strapdown
 from micronav.estimation.layout import MICRONAV15
-from micronav.estimation import _geo_kernels as GEO
+from micronav.core import _kernels as ck
 from micronav.estimation import measurements
 from micronav.estimation.measurements import altimeter as alt_meas
 from micronav.estimation.measurements.altimeter import AltimeterContext, AltimeterModel
@@ -530,7 +530,7 @@ class _HeightOfB:
 
     def linearize(self, ctx):
         z, sigma = ctx.sample
-        lat, lon, h = GEO.ecef_to_geodetic(ctx.nav.pos_e)
+        lat, lon, h = ck.ecef_to_geodetic_point(ctx.nav.pos_e)
         H = np.zeros(L.n)
         y, R = alt_meas.row_kernel(lat, lon, h, 0.0, np.zeros(3), float(ctx.nav.alt_bias_m), z, sigma, 0.0,
                                    kernel_columns(L), H)
@@ -730,13 +730,21 @@ def test_altimeter_and_radar_rows_match_the_numpy_oracle(jac_setup):
         assert coupling or not np.any(lin.H[MICRONAV15.att])
 
 
+def _rotate_left(v, C):
+    out = np.empty((3, 3))
+    ck.rotvec_left(np.asarray(v, dtype=float), np.ascontiguousarray(C), out)
+    return out
+
+
 def test_small_kernels_match_their_twins():
+    """core's compiled geodesy as the filter calls it (ECEF to geodetic, the feedback's
+    rotation) against the numpy facade of core."""
     rng = np.random.default_rng(4)
     for _ in range(5):
         p = earth.geodetic_to_ecef(rng.uniform(-1.5, 1.5), rng.uniform(-3, 3), rng.uniform(-100, 2e4))
-        np.testing.assert_allclose(GEO.ecef_to_geodetic(p), [float(v) for v in earth.ecef_to_geodetic(p)], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ck.ecef_to_geodetic_point(p), [float(v) for v in earth.ecef_to_geodetic(p)], rtol=0, atol=1e-9)
         v, C = rng.standard_normal(3) * 10.0 ** rng.uniform(-12, -1), rotations.rotvec_to_dcm(rng.standard_normal(3))
-        np.testing.assert_allclose(GEO.rotate_left(v, C), rotations.rotvec_to_dcm(v) @ C, atol=2e-16)
+        np.testing.assert_allclose(_rotate_left(v, C), rotations.rotvec_to_dcm(v) @ C, atol=2e-16)
     H = np.where(rng.random((6, 25)) < 0.4, rng.standard_normal((6, 25)), 0.0)
     P = _spd(rng, 25, np.ones(25))
     R = rng.uniform(0.1, 1.0, 6)

@@ -1,4 +1,6 @@
-"""Private numba kernels behind :mod:`micronav.core.rotations` and :mod:`micronav.core.earth`.
+"""Private numba kernels behind :mod:`micronav.core.rotations` and :mod:`micronav.core.earth`
+(the one compiled copy of each piece of geodesy: rotation vector to DCM, ECEF to geodetic,
+normal gravity; both pillars call these).
 
 They repeat the operations of the code they stand for -- scipy's ``Rotation`` (its Cython
 backend: ``from_rotvec``/``as_matrix``, ``from_matrix``/``as_rotvec``, Markley's method with
@@ -9,12 +11,17 @@ are equal bit for bit on the machines we use (checked in ``tests/test_kernels.py
 
 from __future__ import annotations
 
+import ctypes
 import math
 
+import llvmlite.ir as ir
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from micronav._numba import dot3_fma, fma
+from micronav.core import earth as _earth
 
 _RTOL, _ATOL = 1e-5, 1e-12  # np.isclose(gramian, eye, atol=1e-12): scipy's orthogonality test
 
@@ -204,3 +211,168 @@ def lever_point(lat, lon, C_n_b, pos_e, vel_e, omega_eb_b, lever_b, lever_dot_b,
         for i in range(3):
             pos_out[k, i] = pos_e[k, i] + ((C[i, 0] * l0 + C[i, 2] * l2) + C[i, 1] * l1)
             vel_out[k, i] = vel_e[k, i] + ((C[i, 0] * r0 + C[i, 2] * r2) + C[i, 1] * r1)
+
+# ----------------------------------------------------------------------------- geodesy (one copy)
+_WGS_A, _WGS_B, _WGS_E2 = _earth.A, _earth.B, _earth.E2
+
+
+@njit(cache=True)
+def ecef_to_geodetic_one(pos, a, b, e2, out):
+    """:func:`micronav.core.earth.ecef_to_geodetic` of one point (its iteration written out):
+    ``out`` = (lat, lon, h) for the ellipsoid (``a``, ``b``, ``e2``)."""
+    x, y, z = pos[0], pos[1], pos[2]
+    lon = np.arctan2(y, x)
+    p = np.hypot(x, y)
+    ep2 = (a * a - b * b) / (b * b)
+    beta = np.arctan2(z * a, p * b)
+    lat = np.arctan2(z + ep2 * b * np.sin(beta) ** 3, p - e2 * a * np.cos(beta) ** 3)
+    for _ in range(3):
+        n = a / np.sqrt(1.0 - e2 * np.sin(lat) ** 2)
+        cl = abs(np.cos(lat))
+        if cl > 1e-3:
+            h = p / max(cl, 1e-300) - n
+        else:
+            h = abs(z) / max(abs(np.sin(lat)), 1e-300) - n * (1.0 - e2)
+        lat = np.arctan2(z, p * (1.0 - e2 * n / (n + h)))
+    cl, sl = np.cos(lat), np.sin(lat)
+    out[0] = lat
+    out[1] = lon
+    out[2] = p * cl + z * sl - a * np.sqrt(1.0 - e2 * sl * sl)
+
+
+def ecef_to_geodetic_point(pos_e):
+    """(lat, lon, h) of one ECEF point through :func:`ecef_to_geodetic_one` (floats)."""
+    out = np.empty(3)
+    ecef_to_geodetic_one(np.asarray(pos_e, dtype=float), _WGS_A, _WGS_B, _WGS_E2, out)
+    return float(out[0]), float(out[1]), float(out[2])
+
+
+@njit(cache=True)
+def gravity_e_one(x, y, z, out):
+    """:func:`micronav.core._earth.gravity_e` at one ECEF point (J2 + J4 normal field plus the
+    centrifugal term) written out for numba; the powers are numba's (products), so it may
+    differ from numpy's ``pow`` in the last bit."""
+    r2 = x * x + y * y + z * z
+    r = np.sqrt(r2)
+    s = z / r
+    ar2 = (_earth.A / r) ** 2
+    p2 = 0.5 * (3.0 * s * s - 1.0)
+    p4 = (35.0 * s**4 - 30.0 * s * s + 3.0) / 8.0
+    dp2 = 3.0 * s
+    dp4 = (140.0 * s**3 - 60.0 * s) / 8.0
+    gm_r2 = _earth.GM / r2
+    dv_dr = gm_r2 * (-1.0 + 3.0 * _earth.J2 * ar2 * p2 + 5.0 * _earth.J4 * ar2 * ar2 * p4)
+    dv_ds = -gm_r2 * (_earth.J2 * ar2 * dp2 + _earth.J4 * ar2 * ar2 * dp4)
+    w2 = _earth.OMEGA_E * _earth.OMEGA_E
+    out[0] = dv_dr * x / r + dv_ds * (-x * z / r2) + w2 * x
+    out[1] = dv_dr * y / r + dv_ds * (-y * z / r2) + w2 * y
+    out[2] = dv_dr * z / r + dv_ds * (1.0 - z * z / r2)
+
+
+@njit(cache=True, inline="always")
+def rotvec_to_dcm_rodrigues(v0, v1, v2, out):
+    """``exp([v x])`` of one rotation vector by Rodrigues' formula ``I + a [v x] + b [v x]^2``
+    (``a = sin(t) / t``, ``b = (1 - cos(t)) / t^2``, their series below t^2 = 1e-12), written
+    out per entry: the strapdown's attitude update and the main filter's attitude feedback.
+    It equals :func:`_rotvec_to_dcm_one` (scipy's quaternion form) to an ulp or two; the two
+    are kept because the hour-long main filter carries those ulps into its figures (up to
+    5e-8 relative on paper-1h, docs/architecture.md)."""
+    th2 = v0 * v0 + v1 * v1 + v2 * v2
+    if th2 < 1e-12:
+        a = 1.0 - th2 / 6.0
+        b = 0.5 - th2 / 24.0
+    else:
+        th = np.sqrt(th2)
+        a = np.sin(th) / th
+        b = (1.0 - np.cos(th)) / th2
+    x, y, z = v0, v1, v2
+    out[0, 0] = 1.0 - b * (y * y + z * z)
+    out[0, 1] = -a * z + b * x * y
+    out[0, 2] = a * y + b * x * z
+    out[1, 0] = a * z + b * x * y
+    out[1, 1] = 1.0 - b * (x * x + z * z)
+    out[1, 2] = -a * x + b * y * z
+    out[2, 0] = -a * y + b * x * z
+    out[2, 1] = a * x + b * y * z
+    out[2, 2] = 1.0 - b * (x * x + y * y)
+
+
+@njit(cache=True)
+def rotvec_left(v, C, out):
+    """``out = exp([v x]) @ C`` for one rotation vector ``v`` (3,) and a 3 x 3 ``C``
+    (:func:`rotvec_to_dcm_rodrigues`, then the product in the index order)."""
+    E = np.empty((3, 3))
+    rotvec_to_dcm_rodrigues(v[0], v[1], v[2], E)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = E[i, 0] * C[0, j] + E[i, 1] * C[1, j] + E[i, 2] * C[2, j]
+
+
+# ----------------------------------------------------------------------------- numpy-exact twins (libm pow)
+_W2 = _earth.OMEGA_E**2  # as core._earth.gravity_e forms it (Python's pow)
+
+#: Whether libm's ``pow`` can be called under a name LLVM does not know (glibc's alias
+#: ``powf64``): numpy's scalar ``x ** 2`` is ``pow(x, 2.0)``, which differs from ``x * x`` in
+#: about one case in a thousand, and LLVM rewrites a call to ``pow`` or ``math.pow`` with the
+#: exponent 2 as ``x * x``. Without it the callers keep their numpy lines.
+def _have_powf64() -> bool:
+    try:
+        return hasattr(ctypes.CDLL(None), "powf64")
+    except (OSError, TypeError):
+        return False
+
+
+HAVE_LIBM_POW = _have_powf64()
+
+
+@intrinsic
+def _libm_pow(typingctx, x, y):
+    sig = types.float64(types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType(), ir.DoubleType()])
+        return builder.call(cgutils.get_or_insert_function(builder.module, fnty, "powf64"), args)
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def gravity_e_numpy(x, y, z, out):
+    """core._earth.gravity_e at one point, as numpy evaluates it for a (3,) position: in
+    numpy scalars, whose powers are libm's ``pow`` (numba's own ``x ** 4`` is a product of
+    squares and rounds differently)."""
+    r2 = x * x + y * y + z * z
+    r = np.sqrt(r2)
+    s = z / r
+    ar2 = _libm_pow(_earth.A / r, 2.0)
+    p2 = 0.5 * (3.0 * s * s - 1.0)
+    p4 = (35.0 * _libm_pow(s, 4.0) - 30.0 * s * s + 3.0) / 8.0
+    dp2 = 3.0 * s
+    dp4 = (140.0 * _libm_pow(s, 3.0) - 60.0 * s) / 8.0
+    gm_r2 = _earth.GM / r2
+    dv_dr = gm_r2 * (-1.0 + 3.0 * _earth.J2 * ar2 * p2 + 5.0 * _earth.J4 * ar2 * ar2 * p4)
+    dv_ds = -gm_r2 * (_earth.J2 * ar2 * dp2 + _earth.J4 * ar2 * ar2 * dp4)
+    gx = dv_dr * x / r + dv_ds * (-x * z / r2)
+    gy = dv_dr * y / r + dv_ds * (-y * z / r2)
+    gz = dv_dr * z / r + dv_ds * (1.0 - z * z / r2)
+    out[0] = gx + _W2 * x
+    out[1] = gy + _W2 * y
+    out[2] = gz
+
+
+@njit(cache=True)
+def geodetic_frame(lat, lon, h, pos_e, C_n_e):
+    """``_earth.geodetic_to_ecef(lat, lon, h)`` and ``_earth.C_n_e(lat, lon)`` of one point, as
+    numpy evaluates them for Python floats (numpy scalars: libm's sin, cos, sqrt and pow).
+    Needs :data:`HAVE_LIBM_POW`."""
+    sl, cl = math.sin(lat), math.cos(lat)
+    so, co = math.sin(lon), math.cos(lon)
+    s2 = _libm_pow(sl, 2.0)  # radii_of_curvature
+    w = math.sqrt(1.0 - _earth.E2 * s2)
+    n = _earth.A / w
+    pos_e[0] = (n + h) * cl * co
+    pos_e[1] = (n + h) * cl * so
+    pos_e[2] = (n * (1.0 - _earth.E2) + h) * sl
+    C_n_e[0, 0], C_n_e[0, 1], C_n_e[0, 2] = -sl * co, -sl * so, cl + 0.0
+    C_n_e[1, 0], C_n_e[1, 1], C_n_e[1, 2] = cl * co, cl * so, sl + 0.0
+    C_n_e[2, 0], C_n_e[2, 1], C_n_e[2, 2] = -so + 0.0, co + 0.0, 0.0

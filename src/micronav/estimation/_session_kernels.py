@@ -10,7 +10,7 @@ the order of the inner index (:mod:`micronav._numba`); products by exact zeros m
 out or kept (they change at most the sign of a zero), so the result is equal bit for bit
 while the work follows the sparsity of the error model (48 of the 225 entries of F can be
 non-zero). Divisions by the small integers of the Taylor series are formed exactly without
-a division (:func:`_quot`); numpy's scalar powers are libm's ``pow`` (:func:`_libm_pow`).
+a division (:func:`_quot`); numpy's scalar powers are libm's ``pow`` (:func:`micronav.core._kernels._libm_pow`).
 
 The lane loops (over node intervals or matrix columns) have run-time trip counts: numba
 disables LLVM's SLP vectoriser, so a short loop of constant length is unrolled into scalar
@@ -24,19 +24,20 @@ more per step, and were slower.
 
 from __future__ import annotations
 
-import ctypes
 import math
 
-import llvmlite.ir as ir
 import numpy as np
-from numba import njit, types
-from numba.core import cgutils
+from numba import njit
 from numba.cpython.unsafe.numbers import trailing_zeros
-from numba.extending import intrinsic
 
 from micronav._numba import dot3_fma, fma
 from micronav.core import earth
-from micronav.core._kernels import _rotvec_to_dcm_one
+from micronav.core._kernels import (  # noqa: F401  (HAVE_LIBM_POW, geodetic_frame: read here by the callers)
+    HAVE_LIBM_POW,
+    _rotvec_to_dcm_one,
+    geodetic_frame,
+    gravity_e_numpy,
+)
 
 N = 15  # states (layout.MICRONAV15: pos, vel, att, ba, bg)
 NW = 6  # white noise inputs (layout.NOISE6: wg, wa)
@@ -587,57 +588,6 @@ def _accumulate(E22, Qdi, nq, e_unit, Phi_out, Qd_out):
         PQ, PQn = PQn, PQ
 
 
-_W2 = earth.OMEGA_E**2  # as core.earth.gravity_e forms it (Python's pow)
-
-#: Whether libm's ``pow`` can be called under a name LLVM does not know (glibc's alias
-#: ``powf64``): numpy's scalar ``x ** 2`` is ``pow(x, 2.0)``, which differs from ``x * x`` in
-#: about one case in a thousand, and LLVM rewrites a call to ``pow`` or ``math.pow`` with the
-#: exponent 2 as ``x * x``. Without it the callers keep their numpy lines.
-def _have_powf64() -> bool:
-    try:
-        return hasattr(ctypes.CDLL(None), "powf64")
-    except (OSError, TypeError):
-        return False
-
-
-HAVE_LIBM_POW = _have_powf64()
-
-
-@intrinsic
-def _libm_pow(typingctx, x, y):
-    sig = types.float64(types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType(), ir.DoubleType()])
-        return builder.call(cgutils.get_or_insert_function(builder.module, fnty, "powf64"), args)
-
-    return sig, codegen
-
-
-@njit(cache=True)
-def _gravity_e_scalar(x, y, z, out):
-    """core.earth.gravity_e at one point, as numpy evaluates it for a (3,) position: in
-    numpy scalars, whose powers are libm's ``pow`` (numba's own ``x ** 4`` is a product of
-    squares and rounds differently)."""
-    r2 = x * x + y * y + z * z
-    r = np.sqrt(r2)
-    s = z / r
-    ar2 = _libm_pow(earth.A / r, 2.0)
-    p2 = 0.5 * (3.0 * s * s - 1.0)
-    p4 = (35.0 * _libm_pow(s, 4.0) - 30.0 * s * s + 3.0) / 8.0
-    dp2 = 3.0 * s
-    dp4 = (140.0 * _libm_pow(s, 3.0) - 60.0 * s) / 8.0
-    gm_r2 = earth.GM / r2
-    dv_dr = gm_r2 * (-1.0 + 3.0 * earth.J2 * ar2 * p2 + 5.0 * earth.J4 * ar2 * ar2 * p4)
-    dv_ds = -gm_r2 * (earth.J2 * ar2 * dp2 + earth.J4 * ar2 * ar2 * dp4)
-    gx = dv_dr * x / r + dv_ds * (-x * z / r2)
-    gy = dv_dr * y / r + dv_ds * (-y * z / r2)
-    gz = dv_dr * z / r + dv_ds * (1.0 - z * z / r2)
-    out[0] = gx + _W2 * x
-    out[1] = gy + _W2 * y
-    out[2] = gz
-
-
 @njit(cache=True)
 def gravity_gradient_f(pos_e, C_f_e, out):
     """``C_f_e @ earth.gravity_gradient_e(pos_e) @ C_f_e.T`` (error_model.propagate): the
@@ -652,8 +602,8 @@ def gravity_gradient_f(pos_e, C_f_e, out):
             xm[i] = pos_e[i]
         xp[j] = pos_e[j] + 1.0
         xm[j] = pos_e[j] - 1.0
-        _gravity_e_scalar(xp[0], xp[1], xp[2], gp)
-        _gravity_e_scalar(xm[0], xm[1], xm[2], gm)
+        gravity_e_numpy(xp[0], xp[1], xp[2], gp)
+        gravity_e_numpy(xm[0], xm[1], xm[2], gm)
         for i in range(3):
             D[i, j] = (gp[i] - gm[i]) / 2.0
     for i in range(3):
@@ -662,24 +612,6 @@ def gravity_gradient_f(pos_e, C_f_e, out):
     for i in range(3):
         for j in range(3):
             out[i, j] = dot3_fma(T[i, 0], T[i, 1], T[i, 2], C_f_e[j, 0], C_f_e[j, 1], C_f_e[j, 2])
-
-
-@njit(cache=True)
-def geodetic_frame(lat, lon, h, pos_e, C_n_e):
-    """``earth.geodetic_to_ecef(lat, lon, h)`` and ``earth.C_n_e(lat, lon)`` of one point, as
-    numpy evaluates them for Python floats (numpy scalars: libm's sin, cos, sqrt and pow).
-    Needs :data:`HAVE_LIBM_POW`."""
-    sl, cl = math.sin(lat), math.cos(lat)
-    so, co = math.sin(lon), math.cos(lon)
-    s2 = _libm_pow(sl, 2.0)  # radii_of_curvature
-    w = math.sqrt(1.0 - earth.E2 * s2)
-    n = earth.A / w
-    pos_e[0] = (n + h) * cl * co
-    pos_e[1] = (n + h) * cl * so
-    pos_e[2] = (n * (1.0 - earth.E2) + h) * sl
-    C_n_e[0, 0], C_n_e[0, 1], C_n_e[0, 2] = -sl * co, -sl * so, cl + 0.0
-    C_n_e[1, 0], C_n_e[1, 1], C_n_e[1, 2] = cl * co, cl * so, sl + 0.0
-    C_n_e[2, 0], C_n_e[2, 1], C_n_e[2, 2] = -so + 0.0, co + 0.0, 0.0
 
 
 # ------------------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from micronav.estimation._geo_kernels import _rotvec_left_kernel
+from micronav.core._kernels import rotvec_left
 from micronav.estimation.integrity import _epoch_test_kernel
 
 #: outcome codes of :func:`sequential_update` per row
@@ -420,7 +420,7 @@ def _feedback_kernel(pos, vel, C, ba, bg, omega, sc, rb, dx, cols):
         bg[i] -= dx[ibg + i]
         omega[i] += dx[ibg + i]
     out = np.empty((3, 3))
-    _rotvec_left_kernel(dx[ia:ia + 3], C, out)
+    rotvec_left(dx[ia:ia + 3], C, out)
     for i in range(3):
         for j in range(3):
             C[i, j] = out[i, j]

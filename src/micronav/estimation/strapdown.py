@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from micronav.core import earth
+from micronav.core._kernels import gravity_e_one, rotvec_to_dcm_rodrigues
 from micronav.core.types import ImuSamples
 
 
@@ -105,53 +106,10 @@ def compensate(imu: ImuSamples, accel_bias_b=None, gyro_bias_b=None) -> ImuSampl
 
 # ----------------------------------------------------------------------------- numba kernel
 @njit(cache=True)
-def _gravity_e_nb(x, y, z, out):
-    # Same formula as core.earth.gravity_e (J2+J4 normal field + centrifugal); written out
-    # for numba, tested against it.
-    r2 = x * x + y * y + z * z
-    r = np.sqrt(r2)
-    s = z / r
-    ar2 = (earth.A / r) ** 2
-    p2 = 0.5 * (3.0 * s * s - 1.0)
-    p4 = (35.0 * s**4 - 30.0 * s * s + 3.0) / 8.0
-    dp2 = 3.0 * s
-    dp4 = (140.0 * s**3 - 60.0 * s) / 8.0
-    gm_r2 = earth.GM / r2
-    dv_dr = gm_r2 * (-1.0 + 3.0 * earth.J2 * ar2 * p2 + 5.0 * earth.J4 * ar2 * ar2 * p4)
-    dv_ds = -gm_r2 * (earth.J2 * ar2 * dp2 + earth.J4 * ar2 * ar2 * dp4)
-    w2 = earth.OMEGA_E * earth.OMEGA_E
-    out[0] = dv_dr * x / r + dv_ds * (-x * z / r2) + w2 * x
-    out[1] = dv_dr * y / r + dv_ds * (-y * z / r2) + w2 * y
-    out[2] = dv_dr * z / r + dv_ds * (1.0 - z * z / r2)
-
-
-@njit(cache=True)
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
-
-
-@njit(cache=True)
-def _rotvec_dcm(v, out):
-    th2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-    if th2 < 1e-12:
-        a = 1.0 - th2 / 6.0
-        b = 0.5 - th2 / 24.0
-    else:
-        th = np.sqrt(th2)
-        a = np.sin(th) / th
-        b = (1.0 - np.cos(th)) / th2
-    x, y, z = v[0], v[1], v[2]
-    out[0, 0] = 1.0 - b * (y * y + z * z)
-    out[0, 1] = -a * z + b * x * y
-    out[0, 2] = a * y + b * x * z
-    out[1, 0] = a * z + b * x * y
-    out[1, 1] = 1.0 - b * (x * x + z * z)
-    out[1, 2] = -a * x + b * y * z
-    out[2, 0] = -a * y + b * x * z
-    out[2, 1] = a * x + b * y * z
-    out[2, 2] = 1.0 - b * (x * x + y * y)
 
 
 @njit(cache=True)
@@ -206,7 +164,7 @@ def _strapdown_kernel(pos0, vel0, C0, dtheta, dvel, t, origin_e, C_f_e, dth_prev
             tmp2[i] = pos[k, i] + 0.5 * dt * vel[k, i]
         for i in range(3):
             tmp[i] = origin_e[i] + C_f_e[0, i] * tmp2[0] + C_f_e[1, i] * tmp2[1] + C_f_e[2, i] * tmp2[2]
-        _gravity_e_nb(tmp[0], tmp[1], tmp[2], g_e)
+        gravity_e_one(tmp[0], tmp[1], tmp[2], g_e)
         for i in range(3):
             g_f[i] = C_f_e[i, 0] * g_e[0] + C_f_e[i, 1] * g_e[1] + C_f_e[i, 2] * g_e[2]
         for i in range(3):
@@ -217,11 +175,11 @@ def _strapdown_kernel(pos0, vel0, C0, dtheta, dvel, t, origin_e, C_f_e, dth_prev
             pos[k + 1, i] = pos[k, i] + 0.5 * dt * (vel[k, i] + vel[k + 1, i])
             fsf[k, i] = dvf[i] / dt
         # attitude: C_{k+1} = exp(-[U x] dt) C_k exp([phi x])
-        _rotvec_dcm(phi, rot)
+        rotvec_to_dcm_rodrigues(phi[0], phi[1], phi[2], rot)
         if dt != last_dt:  # the Earth-rotation DCM depends on dt only
             for i in range(3):
                 tmp[i] = -U[i] * dt
-            _rotvec_dcm(tmp, earth_rot)
+            rotvec_to_dcm_rodrigues(tmp[0], tmp[1], tmp[2], earth_rot)
             last_dt = dt
         Cn = C[k + 1]
         for i in range(3):

@@ -13,7 +13,7 @@ from micronav.core import earth
 from micronav.core.rotations import skew
 from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import C_LIGHT
-from micronav.estimation import _geo_kernels as GEO
+from micronav.core._kernels import ecef_to_geodetic_point
 from micronav.estimation import kalman_update as KU
 from micronav.estimation import propagation as PG
 from micronav.estimation import strapdown
@@ -432,7 +432,7 @@ class MainFilter(RangeBiasSlots):
                 d = 0.0 if tm is None else float(tm) - self.t
                 if abs(d) > _MAX_TIME_OFFSET_S:
                     raise ValueError(f"measurement at t={tm} is {d:+.3f} s from the filter time {self.t}; predict first")
-                la, lo, hh = GEO.ecef_to_geodetic(self.pos_e + self.vel_e * d + lever_e)
+                la, lo, hh = ecef_to_geodetic_point(self.pos_e + self.vel_e * d + lever_e)
                 a_lat[a], a_lon[a], a_h[a] = la, lo, hh
                 a_ter[a] = float(self.altimeter.terrain(la, lo))
                 a_meas[a], a_sig[a] = h, sg

@@ -35,7 +35,7 @@ import math
 import numpy as np
 from numba import njit
 
-from micronav.estimation import _geo_kernels as GEO
+from micronav.core._kernels import ecef_to_geodetic_one
 from micronav.estimation import kalman_update as KU
 from micronav.estimation import propagation as PG
 from micronav.estimation.main_filter import correction_kernel as CK
@@ -284,7 +284,7 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, ev_sc, nodes, imu_t,
                 d = t_alt[ia] - fs[FS_T]
                 for i in range(3):
                     pa[i] = pos[i] + vel[i] * d + lever_e[i]
-                GEO._geodetic_kernel(pa, cf[30], cf[31], cf[32], geo)
+                ecef_to_geodetic_one(pa, cf[30], cf[31], cf[32], geo)
                 a_lat[m_a], a_lon[m_a], a_h[m_a] = geo[0], geo[1], geo[2]
                 a_ter[m_a] = grid_height(tg_lat0, tg_lon0, tg_dlat, tg_dlon, tg_h, geo[0], geo[1])
                 a_meas[m_a], a_sig[m_a] = h, sg

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from micronav.estimation._geo_kernels import ecef_to_geodetic
+from micronav.core._kernels import ecef_to_geodetic_point as ecef_to_geodetic
 from micronav.estimation.layout import StateLayout
 from micronav.estimation.measurements.base import Linearized, kernel_columns, require_columns
 
@@ -68,7 +68,7 @@ class AltimeterModel:
 
     def _geometry(self, nav):
         lever_e = nav.C_e_b @ self.lever_b
-        lat, lon, h = ecef_to_geodetic(nav.pos_e + lever_e)  # the numba twin of earth.ecef_to_geodetic
+        lat, lon, h = ecef_to_geodetic(nav.pos_e + lever_e)  # core's compiled earth.ecef_to_geodetic
         pred = h - float(self.terrain(lat, lon)) + nav.alt_bias_m
         return pred, lever_e, lat, lon
 
