@@ -26,7 +26,6 @@ from micronav.estimation.layout import MICRONAV15 as L
 from micronav.estimation.micronav import Handover, MicronavConfig, SessionSolution, run_session
 from micronav.estimation.strapdown import EarthFixedFrame
 from micronav.evaluation import metrics, plots
-from micronav.simulation import radar as radar_sim
 from micronav.simulation import sessions as sess_sim
 from micronav.simulation import trajectory as traj_sim
 from micronav.world import Stream, simulate_flight
@@ -172,9 +171,9 @@ def run_one_session(scn, truth, ideal, measured, spec, antenna, session, run: in
     true_pos_apc, true_vel_apc = sess_sim.apc_trajectory(true_k, antenna, np.array(g.imu_lever_m))
     radar = None
     if scn.radar.enabled:
-        rng_r = world.rng(scn.seed, run, Stream.RADAR, session.index)
-        radar = [radar_sim.radar_los_observation(t[-1], true_pos_apc[-1], true_vel_apc[-1], true_k.C_e_b[-1],
-                                                 session.scene_e, scn.radar.sigma_mps, rng_r)]
+        # the kind radar bit for bit with the [world] radar switches off (world.radar_observation)
+        radar = [world.radar_observation(scn, run, truth, antenna, session, true_pos_apc[-1], true_vel_apc[-1],
+                                         true_k.C_e_b[-1])]
     prev = (measured.dtheta_b[k0 - 1], measured.dvel_b[k0 - 1]) if k0 > 0 else None
     sol = run_session(handover, imu, g.imu_lever_m, lever_apc, lever_apc_rate, config, radar, prev)
     err = metrics.session_errors(t, sol.frame.C_f_e, sol.pos_apc_ksk_corr, sol.vel_apc_ksk_corr, sol.C_ksk_b_corr,

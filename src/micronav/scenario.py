@@ -185,6 +185,49 @@ class SarConfig(_Section):
     pixels_per_cell: int = Field(4, ge=2, le=16)
 
 
+class WorldConfig(_Section):
+    """The hard world (issue 10, docs/world.md): one switch per error source of the truth
+    side, each with its parameters (unit in every name), every switch off by default (the
+    kind world, bit for bit). Only :mod:`micronav.world` and :mod:`micronav.simulation` read
+    this section; the estimators keep reading the datasheets (``[imu]``, ``[radar]``)."""
+
+    # the IMU unit in the aircraft, drawn around its datasheet (log-normal, median = datasheet)
+    imu_unit: bool = False
+    imu_unit_noise_log_sigma: float = Field(0.2, ge=0.0, le=1.0, description="VRW and ARW of the unit")
+    imu_unit_instability_log_sigma: float = Field(0.3, ge=0.0, le=1.0, description="bias-instability sigmas")
+    imu_unit_tau_log_sigma: float = Field(0.5, ge=0.0, le=1.5, description="bias correlation times")
+    # quantisation of the output increments (the remainder carried, as the unit's counters do)
+    imu_quantisation: bool = False
+    imu_dtheta_lsb_rad: float = Field(4.8481368110953599e-7, gt=0.0, le=1e-3, description="0.1 arcsec (iMAR FSAS)")
+    imu_dvel_lsb_mps: float = Field(0.05 * 2.0**-15, gt=0.0, le=0.1, description="1.5e-6 m/s (iMAR FSAS)")
+    # IMU time tags against GNSS time: a constant offset and a white jitter per sample
+    imu_time_offset: bool = False
+    imu_time_offset_s: float = Field(1e-4, ge=-0.1, le=0.1, description="IMU tag minus true time")
+    imu_time_jitter_s: float = Field(1e-6, ge=0.0, le=1e-2, description="1 sigma per time tag")
+    # gravity anomaly and deflection of the vertical along the track (second-order Gauss-Markov)
+    gravity_field: bool = False
+    gravity_anomaly_rms_mgal: float = Field(30.0, ge=0.0, le=300.0)
+    gravity_deflection_rms_arcsec: float = Field(6.0, ge=0.0, le=60.0, description="per component")
+    gravity_correlation_m: float = Field(20000.0, ge=500.0, le=1e6, description="of the along-track model")
+    # the radar's line-of-sight velocity
+    radar_boresight: bool = False
+    radar_boresight_sigma_deg: float = Field(0.003, ge=0.0, le=1.0, description="constant, per axis")
+    radar_boresight_drift_sigma_deg: float = Field(0.001, ge=0.0, le=1.0, description="Gauss-Markov, per axis")
+    radar_boresight_drift_tau_s: float = Field(1800.0, gt=1.0, le=1e6)
+    radar_subaperture: bool = False
+    radar_subaperture_s: float = Field(0.5, gt=0.0, le=5.0, description="centred on the time tag")
+    radar_doppler_bias: bool = False
+    radar_doppler_bias_sigma_mps: float = Field(0.002, ge=0.0, le=1.0, description="per session (scene)")
+    radar_coloured_noise: bool = False
+    radar_noise_tau_s: float = Field(30.0, gt=0.0, le=1e5, description="Gauss-Markov, sigma = radar.sigma_mps")
+    radar_latency: bool = False
+    radar_latency_s: float = Field(1e-4, ge=-0.1, le=0.1, description="time tag minus the measurement's centre")
+
+
+#: the switches of :class:`WorldConfig`, one per error source, in the order of docs/world.md
+WORLD_SOURCES: tuple[str, ...] = tuple(k for k, f in WorldConfig.model_fields.items() if f.annotation is bool)
+
+
 class Scenario(_Section):
     name: str
     description: str = ""
@@ -200,6 +243,7 @@ class Scenario(_Section):
     jammer: JammerSettings = JammerSettings()
     altimeter: AltimeterSettings = AltimeterSettings()
     main_filter: MainFilterSettings = MainFilterSettings()
+    world: WorldConfig = WorldConfig()
     sar: SarConfig = SarConfig()
 
     @field_validator("name")

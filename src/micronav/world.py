@@ -24,8 +24,10 @@ from micronav.core.types import GnssObservations
 from micronav.core.units import DEG
 from micronav.gnss.constellation import NominalConstellation, default_broadcast
 from micronav.simulation import altimeter as alt_sim
+from micronav.simulation import gravity_field as grav_sim
 from micronav.simulation import gnss_receiver as gnss_sim
 from micronav.simulation import imu as imu_sim
+from micronav.simulation import radar as radar_sim
 from micronav.simulation import sessions as sess_sim
 from micronav.simulation import trajectory as traj_sim
 from micronav.simulation.gnss_errors import oscillator_preset
@@ -43,6 +45,12 @@ class Stream(IntEnum):
     GNSS = 10  #: the GNSS receiver and the atmosphere
     ALTIMETER = 11  #: the radar altimeter
     INITIAL_STATE = 12  #: the external system's initial position, velocity and attitude
+    IMU_UNIT = 3  #: the hard world: the IMU unit's noise parameters around its datasheet
+    IMU_TIMING = 4  #: the hard world: the IMU's time-tag jitter
+    GRAVITY = 5  #: the hard world: the gravity anomaly and deflection along the track
+    RADAR_BORESIGHT = 6  #: the hard world: the antenna-to-IMU boresight (constant and drift)
+    RADAR_DOPPLER = 7  #: the hard world: the Doppler-centroid bias, per session (its scene)
+    RADAR_NOISE = 8  #: the hard world: the radar's coloured noise over the flight
 
 
 def rng(seed: int, run: int, stream: Stream, *more: int) -> np.random.Generator:
@@ -54,7 +62,10 @@ def rng(seed: int, run: int, stream: Stream, *more: int) -> np.random.Generator:
 class Flight:
     """The truth side of a run: the flight plan, the truth (lazy, see
     :func:`simulate_flight`), the ideal and the measured IMU increments, the IMU's datasheet
-    (``spec``), the antenna motion and the mapping sessions."""
+    (``spec``, what the estimators read), the antenna motion and the mapping sessions;
+    ``unit`` the spec of the unit that measured (the datasheet itself unless the hard world's
+    ``world.imu_unit`` draws it, docs/world.md). ``ideal``: the increments a perfect IMU
+    would output in the true world (the true gravity field included)."""
 
     plan: object
     truth: object
@@ -63,6 +74,7 @@ class Flight:
     spec: object
     antenna: sess_sim.AntennaMotion
     sessions: list
+    unit: object = None
 
     def __iter__(self):  # unpacks as the tuple callers used before
         return iter((self.plan, self.truth, self.ideal, self.measured, self.spec, self.antenna, self.sessions))
@@ -82,9 +94,24 @@ def simulate_flight(scn: scn_mod.Scenario, run: int = 0) -> Flight:
     )
     truth, ideal = traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz, lazy=True)
     spec = scn_mod.build_imu_spec(scn.imu)
+    w = scn.world
+    unit = spec
+    if w.imu_unit:
+        unit = imu_sim.draw_imu_unit(spec, rng(scn.seed, run, Stream.IMU_UNIT), noise_log_sigma=w.imu_unit_noise_log_sigma,
+                                     instability_log_sigma=w.imu_unit_instability_log_sigma,
+                                     tau_log_sigma=w.imu_unit_tau_log_sigma)
+    if w.gravity_field:
+        ideal = grav_sim.add_gravity_disturbance(ideal, truth.C_n_b, gravity_disturbance_n(scn, truth, run))
     r = rng(scn.seed, run, Stream.IMU)
-    errors = imu_sim.worst_case_imu_errors(spec) if scn.imu.worst_case else imu_sim.draw_imu_errors(spec, r)
-    measured, _ = imu_sim.simulate_imu(ideal, errors, spec, r)
+    errors = imu_sim.worst_case_imu_errors(unit) if scn.imu.worst_case else imu_sim.draw_imu_errors(unit, r)
+    sensed = ideal
+    if w.imu_time_offset:  # the content of each increment is from the true time (tag - offset - jitter)
+        jitter = rng(scn.seed, run, Stream.IMU_TIMING).normal(0.0, w.imu_time_jitter_s, len(ideal.t) - 1)
+        sensed = imu_sim.shift_increments(ideal, -(w.imu_time_offset_s + jitter))
+    measured, _ = imu_sim.simulate_imu(sensed, errors, unit, r)
+    del sensed
+    if w.imu_quantisation:
+        measured = imu_sim.quantise_imu(measured, w.imu_dtheta_lsb_rad, w.imu_dvel_lsb_mps)
     g = scn.geometry
     antenna = sess_sim.AntennaMotion(np.array(g.apc_lever_m), np.array(g.scan_amplitude_m), g.scan_frequency_hz)
     s = scn.sessions
@@ -98,7 +125,88 @@ def simulate_flight(scn: scn_mod.Scenario, run: int = 0) -> Flight:
         sessions = sessions[: s.max_sessions]
     if not sessions:
         raise ValueError("scenario produces no mapping session: make flight.leg_s longer than sessions.duration_s")
-    return Flight(plan, truth, ideal, measured, spec, antenna, sessions)
+    return Flight(plan, truth, ideal, measured, spec, antenna, sessions, unit)
+
+
+#: m/s^2 per mGal
+_MGAL = 1e-5
+
+
+def gravity_disturbance_n(scn: scn_mod.Scenario, truth, run: int = 0) -> np.ndarray:
+    """The true gravity disturbance (N+1, 3) in the normal frame at the truth's samples, m/s^2
+    (:mod:`micronav.simulation.gravity_field`), with the ``world.gravity_*`` values."""
+    w = scn.world
+    dist = grav_sim.along_track_distance_m(truth.t, truth.vel_n)
+    return grav_sim.gravity_disturbance_n(dist, w.gravity_anomaly_rms_mgal * _MGAL,
+                                          w.gravity_deflection_rms_arcsec * DEG / 3600.0, w.gravity_correlation_m,
+                                          rng(scn.seed, run, Stream.GRAVITY))
+
+
+#: the radar switches of ``[world]``
+RADAR_SOURCES = ("radar_boresight", "radar_subaperture", "radar_doppler_bias", "radar_coloured_noise", "radar_latency")
+
+
+def radar_boresight_rad(scn: scn_mod.Scenario, run: int, t: float) -> np.ndarray:
+    """The antenna-to-IMU boresight rotation vector (3,) at flight time ``t``, rad: a constant
+    drawn per run plus a first-order Gauss-Markov drift on a grid of tau / 20 (the value at
+    the grid point nearest ``t``); the same numbers whichever session asks."""
+    w = scn.world
+    r = rng(scn.seed, run, Stream.RADAR_BORESIGHT)
+    const = r.normal(0.0, w.radar_boresight_sigma_deg * DEG, 3)
+    step = w.radar_boresight_drift_tau_s / 20.0
+    i = int(round(t / step))
+    drift = radar_sim.gm1_path(i + 1, w.radar_boresight_drift_sigma_deg * DEG, w.radar_boresight_drift_tau_s, step,
+                               r, 3)[i]
+    return const + drift
+
+
+def radar_noise_mps(scn: scn_mod.Scenario, run: int, t: float) -> float:
+    """The radar's coloured noise at flight time ``t``, m/s: a first-order Gauss-Markov process
+    of sigma ``radar.sigma_mps`` and correlation time ``world.radar_noise_tau_s`` on a grid of
+    tau / 20 (the grid point nearest ``t``)."""
+    w = scn.world
+    step = w.radar_noise_tau_s / 20.0
+    i = int(round(t / step))
+    return float(radar_sim.gm1_path(i + 1, scn.radar.sigma_mps, w.radar_noise_tau_s, step,
+                                    rng(scn.seed, run, Stream.RADAR_NOISE))[i, 0])
+
+
+def radar_observation(scn: scn_mod.Scenario, run: int, truth, antenna: sess_sim.AntennaMotion, session,
+                      apc_pos_e, apc_vel_e, C_e_b):
+    """The radar's line-of-sight velocity of ``session`` at its end T (eq. 1), Monte Carlo run
+    ``run``; ``apc_pos_e``, ``apc_vel_e``, ``C_e_b`` the truth at T. With every radar switch
+    of ``[world]`` off: the kind radar (instantaneous, exact LOS, white noise of
+    ``radar.sigma_mps``), bit for bit; otherwise the hard world's (docs/world.md)."""
+    w = scn.world
+    T = float(session.T)
+    if not any(getattr(w, k) for k in RADAR_SOURCES):
+        return radar_sim.radar_los_observation(T, apc_pos_e, apc_vel_e, C_e_b, session.scene_e, scn.radar.sigma_mps,
+                                               rng(scn.seed, run, Stream.RADAR, session.index))
+    centre = T - (w.radar_latency_s if w.radar_latency else 0.0)
+    half = 0.5 * w.radar_subaperture_s if w.radar_subaperture else 0.0
+    ta, tb = centre - half, centre + half
+    if ta == tb == T:
+        v_true = radar_sim.los_velocity_mean(np.array([T]), np.asarray(apc_pos_e)[None], np.asarray(apc_vel_e)[None],
+                                             session.scene_e, T, T)
+    else:
+        tt = truth.t
+        ka = max(int(np.searchsorted(tt, ta)) - 1, 0)
+        kb = min(int(np.searchsorted(tt, tb)) + 1, len(tt) - 1)
+        if tt[ka] > ta + 1e-9 or tt[kb] < tb - 1e-9:
+            raise ValueError(f"radar sub-aperture [{ta:.3f}, {tb:.3f}] s of session {session.index} "
+                             "runs past the flight")
+        part = traj_sim.trajectory_at(truth, slice(ka, kb + 1))
+        pos, vel = sess_sim.apc_trajectory(part, antenna, np.array(scn.geometry.imu_lever_m))
+        v_true = radar_sim.los_velocity_mean(part.t, pos, vel, session.scene_e, ta, tb)
+    bore = radar_boresight_rad(scn, run, T) if w.radar_boresight else np.zeros(3)
+    bias = (rng(scn.seed, run, Stream.RADAR_DOPPLER, session.index).normal(0.0, w.radar_doppler_bias_sigma_mps)
+            if w.radar_doppler_bias else 0.0)
+    if w.radar_coloured_noise:
+        noise = radar_noise_mps(scn, run, T)
+    else:
+        noise = float(rng(scn.seed, run, Stream.RADAR, session.index).normal(0.0, scn.radar.sigma_mps))
+    return radar_sim.hard_radar_los_observation(T, v_true, apc_pos_e, C_e_b, session.scene_e, bore, bias, noise,
+                                                scn.radar.sigma_mps)
 
 
 def jammer_config(scn: scn_mod.Scenario) -> JammerConfig | None:

@@ -21,7 +21,7 @@ over the interval (the ideal specific-force increment is the integral of the spe
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -41,6 +41,10 @@ __all__ = [
     "session_position_error_n",
     "apply_imu_errors",
     "simulate_imu",
+    "draw_imu_unit",
+    "shift_increments",
+    "quantise_increments",
+    "quantise_imu",
 ]
 
 #: (field of ImuErrors, shape, (triad, attribute of the spec giving its 1 sigma)); also the
@@ -664,3 +668,74 @@ def apply_imu_errors(
     :func:`simulate_imu` without the history.
     """
     return simulate_imu(ideal, errors, spec, rng)[0]
+
+
+# --------------------------------------------------------------------------------------------
+# The hard world (issue 10, docs/world.md): the unit in the aircraft and its output stage
+# --------------------------------------------------------------------------------------------
+
+
+def draw_imu_unit(spec: ImuSpec, rng: np.random.Generator, *, noise_log_sigma: float = 0.2,
+                  instability_log_sigma: float = 0.3, tau_log_sigma: float = 0.5) -> ImuSpec:
+    """The actual unit's random-process parameters, drawn around the datasheet ``spec``.
+
+    A datasheet gives typical values of the noise densities, the bias instability and (by
+    its Allan variance) the correlation time; the unit in the aircraft has its own. Each of
+    the six values (per triad: VRW or ARW, bias-instability sigma, correlation time) is the
+    datasheet's times ``exp(s z)``, ``z`` standard normal: log-normal with the datasheet as
+    median, ``s`` the ``*_log_sigma`` (docs/world.md gives the values and why). The
+    systematic sigmas (bias, scale factor, misalignment, g-sensitivity) stay the datasheet's:
+    :func:`draw_imu_errors` already draws the unit's values of those.
+
+    The draw sequence (6 normals: accel noise, instability, tau; gyro the same) does not
+    depend on ``spec``. Returns an :class:`ImuSpec` (the truth's; the estimators keep ``spec``).
+    """
+    z = rng.standard_normal(6)
+    f = np.exp(np.array([noise_log_sigma, instability_log_sigma, tau_log_sigma] * 2) * z)
+    a, g = spec.accel, spec.gyro
+    accel = replace(a, vrw=a.vrw * f[0], bias_instability=a.bias_instability * f[1], bias_tau=a.bias_tau * f[2])
+    gyro = replace(g, arw=g.arw * f[3], bias_instability=g.bias_instability * f[4], bias_tau=g.bias_tau * f[5])
+    return replace(spec, accel=accel, gyro=gyro)
+
+
+def shift_increments(samples: ImuSamples, shift_s) -> ImuSamples:
+    """Increments whose content is taken ``shift_s`` later than their time tags.
+
+    Increment k keeps its tags ``[t[k], t[k+1]]`` but holds the integral over
+    ``[t[k] + s_k, t[k+1] + s_k]`` (``shift_s`` a scalar or (N,)), the rates taken constant
+    within each interval (exact for a piecewise-constant rate; the error is of order
+    ``(d rate / dt) dt s``): with ``s_k = u dt``, ``m = floor(u)``, ``a = u - m``, the
+    content is ``(1 - a) inc[k + m] + a inc[k + m + 1]``, indices clipped to the record.
+    Uniform steps only (the IMU's output grid)."""
+    t = np.asarray(samples.t, dtype=float)
+    n = len(t) - 1
+    dt = np.diff(t)
+    if n < 2 or np.ptp(dt) > 1e-9 * float(np.mean(dt)):
+        raise ValueError("shift_increments needs at least 2 increments on a uniform grid")
+    u = np.broadcast_to(np.asarray(shift_s, dtype=float), (n,)) / float(np.mean(dt))
+    m = np.floor(u)
+    a = (u - m)[:, None]
+    i0 = np.clip(np.arange(n) + m.astype(np.int64), 0, n - 1)
+    i1 = np.clip(i0 + 1, 0, n - 1)
+
+    def blend(x):
+        x = np.asarray(x, dtype=float)
+        return (1.0 - a) * x[i0] + a * x[i1]
+
+    return ImuSamples(t.copy(), blend(samples.dtheta_b), blend(samples.dvel_b))
+
+
+def quantise_increments(x, lsb: float) -> np.ndarray:
+    """Increments as a unit's counters output them: whole multiples of ``lsb`` with the
+    remainder carried to the next increment, so the running sum stays within ``lsb / 2`` of
+    the true one (the error of increment k is the difference of two remainders, each
+    uniform on ``[-lsb/2, lsb/2]``, never accumulating). ``x`` (N, 3)."""
+    x = np.asarray(x, dtype=float)
+    counts = np.round(np.cumsum(x, axis=0) / lsb)
+    return np.diff(counts, axis=0, prepend=np.zeros((1, x.shape[1]))) * lsb
+
+
+def quantise_imu(samples: ImuSamples, dtheta_lsb: float, dvel_lsb: float) -> ImuSamples:
+    """:func:`quantise_increments` on both triads (LSBs rad and m/s)."""
+    return ImuSamples(np.asarray(samples.t, dtype=float).copy(), quantise_increments(samples.dtheta_b, dtheta_lsb),
+                      quantise_increments(samples.dvel_b, dvel_lsb))
