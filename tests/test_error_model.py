@@ -8,7 +8,7 @@ from micronav.core import _kernels as ck
 from micronav.core import earth, rotations
 from micronav.core.types import ImuSamples
 from micronav.estimation import correction, error_model, strapdown
-from micronav.estimation.layout import MICRONAV15 as L
+from micronav.estimation.state_layout import MICRONAV15 as L
 from micronav.estimation.measurements.base import Linearized
 
 from reference import estimation as oracle

@@ -24,7 +24,7 @@ from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import C_LIGHT, DEG
 from micronav.estimation import main_filter as mf
 from micronav.estimation import strapdown
-from micronav.estimation.layout import MICRONAV15
+from micronav.estimation.state_layout import MICRONAV15
 from micronav.core import _kernels as ck
 from micronav.estimation import measurements
 from micronav.estimation.measurements import altimeter as alt_meas

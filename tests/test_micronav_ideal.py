@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from micronav.core.units import DEG
-from micronav.estimation.micronav import Handover, MicronavConfig, run_session
+from micronav.estimation.session import Handover, MicronavConfig, run_session
 from micronav.evaluation import metrics
 from micronav.simulation import sessions as sess_sim
 from micronav.simulation import trajectory as traj_sim

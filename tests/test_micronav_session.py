@@ -8,7 +8,7 @@ import pytest
 
 from micronav.core import earth, rotations
 from micronav.core.types import ImuSamples, RadarLosObservation
-from micronav.estimation import micronav as mn
+from micronav.estimation import session as mn
 from micronav.estimation import strapdown
 
 

@@ -58,8 +58,8 @@ from micronav.estimation.kalman_update import (
     ST_T,
     USED,
 )
-from micronav.estimation.layout import MICRONAV15 as L15
-from micronav.estimation.layout import NOISE6 as NL
+from micronav.estimation.state_layout import MICRONAV15 as L15
+from micronav.estimation.state_layout import NOISE6 as NL
 from micronav.estimation.main_filter import driver
 from micronav.estimation.main_filter.filter import MainFilter
 from micronav.estimation.main_filter.state import _ECEF, _EMPTY_ROWS, _NO_CUSUM, _NO_DECAY, LAYOUT, UpdateStats, _stats

@@ -1,5 +1,5 @@
 """Private numba kernels of micronavigation: the error-model propagation over a session
-(error_model.propagate), and the rest of :func:`micronav.estimation.micronav.run_session`
+(error_model.propagate), and the rest of :func:`micronav.estimation.session.run_session`
 (start state, bias compensation, APC outputs raw and corrected).
 
 The kernels repeat the numpy code they replace operation for operation (the numpy versions

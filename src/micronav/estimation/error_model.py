@@ -26,7 +26,7 @@ from scipy.linalg import expm
 from micronav.core import earth
 from micronav.core.rotations import skew
 from micronav.estimation import _session_kernels as _sk
-from micronav.estimation.layout import MICRONAV15, NOISE6
+from micronav.estimation.state_layout import MICRONAV15, NOISE6
 from micronav.estimation.strapdown import EarthFixedFrame, NavSolution
 
 L = MICRONAV15

@@ -17,7 +17,7 @@ from micronav.estimation import kalman_update as KU
 from micronav.estimation import measurements
 from micronav.estimation import strapdown
 from micronav.estimation.integrity import EventLog, FilterEvents, gnss_epoch_order, sanitize_imu
-from micronav.estimation.layout import StateLayout
+from micronav.estimation.state_layout import StateLayout
 from micronav.estimation.main_filter import correction_kernel as CK
 from micronav.estimation.main_filter import loop_kernel as LK
 from micronav.estimation.main_filter.config import MainFilterConfig

@@ -6,14 +6,15 @@ from __future__ import annotations
 import numpy as np
 
 from micronav.core import earth
-from micronav.estimation.layout import MICRONAV15
 from micronav.estimation.main_filter.driver import MainFilterResult
 from micronav.estimation.main_filter.state import LAYOUT
+from micronav.estimation.session import Handover
+from micronav.estimation.state_layout import MICRONAV15
 
 
 def handover_covariance_ksk(P, C_ksk_e) -> np.ndarray:
     """The main filter's covariance as the 15-state micronavigation covariance (eq. 6,
-    :data:`~micronav.estimation.layout.MICRONAV15`) in the KSK axes.
+    :data:`~micronav.estimation.state_layout.MICRONAV15`) in the KSK axes.
 
     ``P`` (n, n) in :data:`LAYOUT` (or its leading (15, 15) block); ``C_ksk_e`` the ECEF ->
     KSK rotation (``C_n_e(lat0, lon0)`` at the session origin). The vector blocks pos, vel
@@ -39,13 +40,11 @@ def handover_covariance_ksk(P, C_ksk_e) -> np.ndarray:
 
 
 def micronav_handover(result: MainFilterResult, i: int, lever_imu_b=(0.0, 0.0, 0.0)):
-    """The :class:`micronav.estimation.micronav.Handover` of handover ``i`` of ``result``.
+    """The :class:`micronav.estimation.session.Handover` of handover ``i`` of ``result``.
 
     ``lever_imu_b`` (l, m): the IMU point B from the centre of mass O; the KSK is the normal
-    frame at O(t0) as :func:`micronav.estimation.micronav.start_state` builds it.
+    frame at O(t0) as :func:`micronav.estimation.session.start_state` builds it.
     """
-    from micronav.estimation.micronav import Handover
-
     pos_b = result.handover_pos_e[i]
     C_e_b = result.handover_C_e_b[i]
     lat, lon, h = (float(v) for v in earth.ecef_to_geodetic(pos_b))

@@ -11,7 +11,7 @@ import numpy as np
 
 from micronav.estimation import kalman_update as KU
 from micronav.estimation import strapdown
-from micronav.estimation.layout import StateLayout
+from micronav.estimation.state_layout import StateLayout
 
 #: The main filter's error state (estimated minus true), see the module docstring.
 LAYOUT = StateLayout(

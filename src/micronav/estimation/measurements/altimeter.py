@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from micronav.core._kernels import ecef_to_geodetic_point as ecef_to_geodetic
-from micronav.estimation.layout import StateLayout
+from micronav.estimation.state_layout import StateLayout
 from micronav.estimation.measurements.base import Linearized, kernel_columns, require_columns
 
 

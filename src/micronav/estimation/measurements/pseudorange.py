@@ -36,7 +36,7 @@ from numba import njit
 
 from micronav.core.types import GnssObservations
 from micronav.core.units import C_LIGHT, DEG
-from micronav.estimation.layout import StateLayout
+from micronav.estimation.state_layout import StateLayout
 from micronav.estimation.measurements.base import Linearized, kernel_columns, require_columns
 
 #: elevation below which the 1/sin(el) scaling of the floors stops growing (factor 5.8)

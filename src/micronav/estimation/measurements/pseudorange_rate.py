@@ -44,7 +44,7 @@ from numba import njit
 from micronav.core import earth
 from micronav.core.types import GnssObservations
 from micronav.core.units import C_LIGHT
-from micronav.estimation.layout import StateLayout
+from micronav.estimation.state_layout import StateLayout
 from micronav.estimation.measurements.base import Linearized, kernel_columns, require_columns
 from micronav.estimation.measurements.pseudorange import (
     ChannelContext,

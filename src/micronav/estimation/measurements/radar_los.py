@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit
 
 from micronav.core.types import RadarLosObservation
-from micronav.estimation.layout import MICRONAV15, StateLayout
+from micronav.estimation.state_layout import MICRONAV15, StateLayout
 from micronav.estimation.measurements.base import Linearized, kernel_columns, require_columns
 
 

@@ -1,0 +1,205 @@
+"""Micronavigation: the 200 Hz strapdown INS of one SAR session in KSK, corrected at the
+session end by the radar's line-of-sight velocity (spec sections 6-7, eq. 2-10).
+
+The mechanised point is the IMU point B; the APC is at ``lever_apc_imu_b = a - l`` from B,
+so ``R_A = R_B + M^T (a - l)``: with one IMU this is the paper's R_A = M^T a + R with the
+IMU lever arm l compensated exactly (spec 6). The KSK origin is the handed-over position of
+the centre of mass O at t0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from micronav.core import earth
+from micronav.core.types import ImuSamples, RadarLosObservation
+from micronav.estimation import _session_kernels as _sk
+from micronav.estimation import strapdown
+from micronav.estimation.correction import RlsResult, propagate_errors, rls_initial_error
+from micronav.estimation.error_model import ErrorPropagation, noise_density, propagate
+from micronav.estimation.state_layout import MICRONAV15 as L
+from micronav.estimation.measurements.radar_los import RadarLosContext, RadarLosVelocity
+
+
+@dataclass(frozen=True)
+class Handover:
+    """The main algorithm's state at the session start t0 (spec 3, 6).
+
+    ``lat``, ``lon`` (rad), ``h`` (m): IMU point B; ``vel_n`` (3,) its Earth-relative
+    velocity in the normal frame at B; ``C_n_b`` attitude; ``accel_bias_b`` (m/s^2) and
+    ``gyro_bias_b`` (rad/s) the sensor-error estimates micronavigation compensates;
+    ``P`` (15, 15) covariance of the 15-state error (eq. 6) at t0, in KSK axes.
+    """
+
+    t0: float
+    lat: float
+    lon: float
+    h: float
+    vel_n: np.ndarray
+    C_n_b: np.ndarray
+    accel_bias_b: np.ndarray
+    gyro_bias_b: np.ndarray
+    P: np.ndarray
+
+
+@dataclass(frozen=True)
+class MicronavConfig:
+    """``lever_imu_b`` l and the APC lever ``a`` are given per sample by the caller;
+    ``vrw`` (m/s/sqrt(s)) and ``arw`` (rad/sqrt(s)) the sensor white-noise densities;
+    ``bias_rw`` optional random-walk densities of the bias states; ``node_step`` the number
+    of increments between error-model nodes; ``inflation`` procedure 1's factor on the
+    a-priori sigmas; ``attitude_coupling`` see :class:`RadarLosVelocity`."""
+
+    vrw: float | np.ndarray
+    arw: float | np.ndarray
+    bias_rw: tuple | None = None
+    node_step: int = 20
+    inflation: float = 1.0
+    attitude_coupling: bool = True
+
+
+@dataclass(frozen=True)
+class SessionSolution:
+    """Micronavigation output over one session, at the IMU increment boundaries ``t``.
+
+    ``frame`` the KSK; ``nav`` the raw strapdown solution of B; ``pos_apc_ksk`` /
+    ``vel_apc_ksk`` (N+1, 3) raw APC; ``*_corr`` the same after the radar correction (equal
+    to the raw ones when no measurement was used); ``C_ksk_b_corr`` (N+1, 3, 3);
+    ``dX`` (N+1, 15) the estimated error along the session (zeros without correction);
+    ``propagation`` the error model's Phi and Qd at its nodes (for smoothers);
+    ``rls`` the least-squares result or None; ``P0`` the a-priori covariance at t0.
+    """
+
+    t: np.ndarray
+    frame: strapdown.EarthFixedFrame
+    nav: strapdown.NavSolution
+    pos_apc_ksk: np.ndarray
+    vel_apc_ksk: np.ndarray
+    pos_apc_ksk_corr: np.ndarray
+    vel_apc_ksk_corr: np.ndarray
+    C_ksk_b_corr: np.ndarray
+    dX: np.ndarray
+    propagation: ErrorPropagation
+    rls: RlsResult | None
+    P0: np.ndarray
+
+    def covariance(self, posterior: bool = True) -> np.ndarray:
+        """(K, 15, 15) covariance at the error-model nodes, a priori or after the correction."""
+        P0 = self.rls.P0_post if (posterior and self.rls is not None) else self.P0
+        Phi, Qd = self.propagation.Phi, self.propagation.Qd
+        return Phi @ P0 @ np.swapaxes(Phi, 1, 2) + Qd
+
+
+def start_state(handover: Handover, lever_imu_b) -> tuple[strapdown.EarthFixedFrame, strapdown.NavState]:
+    """KSK at the handed-over O(t0) and B's initial state in it (spec 6, x0 y0 z0)."""
+    pos_b_e, C_n_e = _geodetic(handover.lat, handover.lon, handover.h)
+    C_e_n = C_n_e.T
+    C_e_b = C_e_n @ handover.C_n_b
+    pos_o_e = pos_b_e - C_e_b @ np.asarray(lever_imu_b, dtype=float)
+    lat_o, lon_o, h_o = earth.ecef_to_geodetic(pos_o_e)
+    frame = strapdown.EarthFixedFrame(*_geodetic(float(lat_o), float(lon_o), float(h_o)))  # EarthFixedFrame.ksk
+    state = strapdown.NavState(frame.from_e(pos_b_e), frame.C_f_e @ C_e_n @ handover.vel_n, frame.C_f_e @ C_e_b)
+    return frame, state
+
+
+def _geodetic(lat, lon, h):
+    """(earth.geodetic_to_ecef(lat, lon, h), earth.C_n_e(lat, lon)) of one point, by a kernel
+    with numpy's operations where libm's pow can be called (equal bit for bit)."""
+    if not _sk.HAVE_LIBM_POW or not all(isinstance(x, (float, int, np.floating)) for x in (lat, lon, h)):
+        return earth.geodetic_to_ecef(lat, lon, h), earth.C_n_e(lat, lon)
+    pos_e, C_n_e = np.empty(3), np.empty((3, 3))
+    _sk.geodetic_frame(float(lat), float(lon), float(h), pos_e, C_n_e)
+    return pos_e, C_n_e
+
+
+def _omega_eb_b(nav: strapdown.NavSolution, imu: ImuSamples, U_f) -> np.ndarray:
+    """Body rate relative to the Earth at the increment boundaries (N+1, 3), from the
+    (compensated) increments: average of the adjacent increments' mean rates."""
+    w_ib = imu.dtheta_b / imu.dt[:, None]
+    w_nodes = np.empty((len(w_ib) + 1, 3))
+    w_nodes[0], w_nodes[-1] = w_ib[0], w_ib[-1]
+    w_nodes[1:-1] = 0.5 * (w_ib[1:] + w_ib[:-1])
+    return w_nodes - np.einsum("kji,j->ki", nav.C_f_b, U_f)
+
+
+def _interp_nodes(t_nodes, values, t):
+    out = np.empty((len(t),) + values.shape[1:])
+    flat = values.reshape(len(t_nodes), -1)
+    for j in range(flat.shape[1]):
+        out.reshape(len(t), -1)[:, j] = np.interp(t, t_nodes, flat[:, j])
+    return out
+
+
+def run_session(handover: Handover, imu: ImuSamples, lever_imu_b, lever_apc_b, lever_apc_rate_b,
+                config: MicronavConfig, radar: list[RadarLosObservation] | None = None,
+                prev_increments=None) -> SessionSolution:
+    """Micronavigation over one session (eq. 2-5), then the correction (eq. 6-10).
+
+    ``imu`` raw increments over [t0, T]; ``lever_apc_b`` (N+1, 3) or (3,) the APC lever a
+    from O, ``lever_apc_rate_b`` its rate; ``radar`` the line-of-sight observations to use
+    (the paper: one at T; empty or None: no correction, Fig. 5).
+    """
+    n1 = len(imu) + 1
+    c = np.ascontiguousarray
+    lever_imu_b = np.asarray(lever_imu_b, dtype=float)
+    lever_b = c(_per_sample(lever_apc_b, n1) - lever_imu_b)
+    lever_rate_b = c(_per_sample(lever_apc_rate_b, n1))
+    frame, state0 = start_state(handover, lever_imu_b)
+    comp = _compensate(imu, handover.accel_bias_b, handover.gyro_bias_b)
+    nav = strapdown.integrate(frame, state0, comp, prev_increments)
+    U = frame.omega_ie_f
+    # _omega_eb_b and R_A = R_B + M^T (a - l), V_A = V_B + M^T (w x (a - l) + a_dot): a
+    # numba kernel with the operations of the numpy lines it replaces (bit for bit)
+    w_eb_b, pos_apc, vel_apc = np.empty((n1, 3)), np.empty((n1, 3)), np.empty((n1, 3))
+    _sk.session_apc(c(comp.t, dtype=float), c(comp.dtheta_b, dtype=float), nav.C_f_b, nav.pos_f, nav.vel_f,
+                    c(U, dtype=float), lever_b, lever_rate_b, w_eb_b, pos_apc, vel_apc)
+
+    prop = propagate(frame, nav, noise_density(config.vrw, config.arw), config.node_step, config.bias_rw)
+    P0 = np.asarray(handover.P, dtype=float)
+    rls = None
+    meas = []
+    for obs in radar or ():
+        k = int(np.argmin(np.abs(nav.t - obs.t)))
+        j = int(np.argmin(np.abs(prop.t - nav.t[k])))
+        if abs(prop.t[j] - obs.t) > 1e-6:
+            raise ValueError(f"radar observation at t={obs.t} is not on an error-model node")
+        ctx = RadarLosContext(nav.vel_f[k], nav.C_f_b[k], w_eb_b[k], lever_b[k], lever_rate_b[k])
+        lin = RadarLosVelocity(obs, config.attitude_coupling).linearize(ctx)
+        if lin is not None:
+            meas.append((lin, prop.Phi[j], prop.Qd[j]))
+    if meas:
+        rls = rls_initial_error(P0, meas, config.inflation)
+        # dX = _interp_nodes(prop.t, propagate_errors(Phi, dx0), t); C = (I + [phi x]) C_hat =
+        # rotvec_to_dcm(dX_att) @ C_hat; the APC of the corrected B: one kernel (bit for bit)
+        dX, C_c = np.empty((n1, L.n)), np.empty_like(nav.C_f_b)
+        pos_c, vel_c = np.empty((n1, 3)), np.empty((n1, 3))
+        dX_nodes = c(propagate_errors(prop.Phi, rls.dx0), dtype=float)
+        _sk.session_correction(c(nav.t, dtype=float), c(prop.t, dtype=float), dX_nodes, L.pos.start, L.vel.start,
+                               L.att.start, L.bg.start, nav.C_f_b, nav.pos_f, nav.vel_f, w_eb_b, lever_b, lever_rate_b,
+                               dX, C_c, pos_c, vel_c)
+    else:
+        dX = np.zeros((n1, L.n))
+        pos_c, vel_c, C_c = pos_apc.copy(), vel_apc.copy(), nav.C_f_b.copy()
+    return SessionSolution(nav.t, frame, nav, pos_apc, vel_apc, pos_c, vel_c, C_c, dX, prop, rls, P0)
+
+
+def _per_sample(x, n1):
+    """``np.broadcast_to(np.asarray(x, dtype=float), (n1, 3))``, the array itself when it is
+    that already."""
+    x = np.asarray(x, dtype=float)
+    return x if x.shape == (n1, 3) else np.broadcast_to(x, (n1, 3))
+
+
+def _compensate(imu: ImuSamples, accel_bias_b, gyro_bias_b) -> ImuSamples:
+    """strapdown.compensate, by a kernel for constant (3,) biases (the same operations)."""
+    ba, bg = np.asarray(accel_bias_b, dtype=float), np.asarray(gyro_bias_b, dtype=float)
+    dth, dv, t = np.asarray(imu.dtheta_b), np.asarray(imu.dvel_b), np.asarray(imu.t)
+    if not (ba.shape == bg.shape == (3,) and dth.ndim == 2 and dth.shape[1:] == (3,) and dv.shape == dth.shape
+            and t.shape == (len(dth) + 1,) and dth.dtype == dv.dtype == t.dtype == np.float64):
+        return strapdown.compensate(imu, accel_bias_b, gyro_bias_b)
+    c = np.ascontiguousarray
+    dth_c, dv_c = np.empty(dth.shape), np.empty(dv.shape)
+    _sk.compensate(c(t), c(dth), c(dv), ba, bg, dth_c, dv_c)
+    return ImuSamples(imu.t, dth_c, dv_c)
