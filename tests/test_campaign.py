@@ -15,6 +15,7 @@ import pytest
 from micronav import campaign
 from micronav.campaign import stats, sweep
 from micronav.campaign.progress import Progress
+from micronav.evaluation import metrics
 from micronav.campaign.store import CampaignError
 from micronav.scenario import ScenarioError
 
@@ -295,7 +296,7 @@ def test_summary_and_predicted_sigma(reference):
         worst = ds["worst"].values
     j = list(s["metric"].values).index("apc_position")
     assert s["campaign_stats"].sel(metric="apc_position", stat="max") == worst[:, :, j].max()
-    assert s["session_stats"].sizes == {"metric": 5, "session": 2, "stat": 5}
+    assert s["session_stats"].sizes == {"metric": len(metrics.REQUIREMENTS), "session": 2, "stat": 5}
     # the filter's predicted sigma at T is of the order of the Monte Carlo spread (it is the
     # covariance the correction itself believes: here the unobserved velocity dominates)
     ratio = s["err_T_rms"].values / s["pred_sigma_T"].values

@@ -784,3 +784,23 @@ def test_lazy_truth_on_the_numpy_path(busy_plan, monkeypatch):
         np.testing.assert_array_equal(getattr(sub, f.name), getattr(ref, f.name)[5:900:3])
         np.testing.assert_array_equal(getattr(lazy, f.name), getattr(ref, f.name))
     np.testing.assert_array_equal(imu.dvel_b, imu_ref.dvel_b)
+
+
+def test_sar_band_terms_are_the_least_squares_fit():
+    """v t + a t^2 / 2 plus a residual orthogonal to both is split back exactly."""
+    t = np.linspace(0.0, 11.0, 2201)
+    v, a = 4e-4, -7e-5
+    # a residual orthogonal to t and t^2 over the samples (Gram-Schmidt on a cubic)
+    A = np.column_stack([t, 0.5 * t * t])
+    r = t**3 - A @ np.linalg.lstsq(A, t**3, rcond=None)[0]
+    r *= 1e-3 / np.abs(r).max()
+    d = v * t + 0.5 * a * t * t + r
+    z = np.zeros((t.size, 3))
+    e = metrics.SessionErrors(t, z, d, z, z, z)
+    fv, fa, res = e.sar_band
+    assert fv == pytest.approx(v, rel=1e-9) and fa == pytest.approx(a, rel=1e-9)
+    assert res == pytest.approx(1e-3, rel=1e-9)
+    w = e.worst()
+    assert w["velocity_sar"] == pytest.approx(abs(v)) and w["acceleration_sar"] == pytest.approx(abs(a))
+    rows = {r["name"]: r for r in metrics.requirement_table([e, e])}
+    assert rows["velocity_sar"]["rms"] == pytest.approx(abs(v)) and rows["acceleration_sar"]["met"] is True

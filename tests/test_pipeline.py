@@ -28,7 +28,8 @@ def test_outputs_are_written_as_documented(fig6_small):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["scenario"] == "paper-fig6" and summary["n_sessions"] == 4
     names = [r["name"] for r in summary["requirements"]]
-    assert names == ["apc_position", "apc_position_los", "velocity", "acceleration", "attitude"]
+    assert names == ["apc_position", "apc_position_los", "velocity", "acceleration", "attitude", "velocity_sar",
+                     "acceleration_sar"]
     for r in summary["requirements"]:
         assert set(r) >= {"name", "limit", "value", "unit", "met"} and r["met"] == (r["value"] <= r["limit"])
     for png in ["apc_position.png", "apc_velocity.png", "sessions.png"]:

@@ -7,6 +7,7 @@ All errors are *estimated minus true*, in the axes of the estimated session fram
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -21,6 +22,8 @@ REQUIREMENTS = (
     ("velocity", 7.3e-4, "m/s"),
     ("acceleration", 1.3e-4, "m/s^2"),
     ("attitude", 0.1 * DEG, "rad"),
+    ("velocity_sar", 7.3e-4, "m/s"),
+    ("acceleration_sar", 1.3e-4, "m/s^2"),
 )
 
 
@@ -41,14 +44,36 @@ class SessionErrors:
     acc_ksk: np.ndarray
     att_ksk: np.ndarray
 
+    @cached_property
+    def sar_band(self) -> tuple[float, float, float]:
+        """``(v, a, residual)``: the LOS displacement error fitted over the session by
+        ``v t + a t^2 / 2`` (least squares; it is zero at t0 by definition), v in m/s and a in
+        m/s^2, and the largest |residual| after the fit, m (docs/metrics.md, "the SAR band").
+
+        The linear term of the LOS phase error shifts the image in azimuth, the quadratic one
+        defocuses it; what is left is the residual phase error. Unlike the full-bandwidth
+        ``velocity`` and ``acceleration`` rows, these see the sensor noise only through its
+        effect over the aperture, which is what the requirements lambda/(4T) and
+        lambda/(2T^2) are about."""
+        t = self.t
+        d = self.apc_pos_los
+        A = np.column_stack([t, 0.5 * t * t])
+        coef, *_ = np.linalg.lstsq(A, d, rcond=None)
+        resid = d - A @ coef
+        return float(coef[0]), float(coef[1]), float(np.max(np.abs(resid)))
+
     def worst(self) -> dict[str, float]:
-        """Max |error| over the session and the axes, per requirement name."""
+        """Max |error| over the session and the axes, per requirement name (the SAR-band
+        rows: the session's |fitted term|)."""
+        v, a, _ = self.sar_band
         return {
             "apc_position": float(np.max(np.abs(self.apc_pos_ksk))),
             "apc_position_los": float(np.max(np.abs(self.apc_pos_los))),
             "velocity": float(np.max(np.abs(self.vel_ksk))),
             "acceleration": float(np.max(np.abs(self.acc_ksk))),
             "attitude": float(np.max(np.abs(self.att_ksk))),
+            "velocity_sar": abs(v),
+            "acceleration_sar": abs(a),
         }
 
 
@@ -88,6 +113,13 @@ def requirement_table(per_session: list[SessionErrors]) -> list[dict]:
     rows = []
     for name, limit, unit in REQUIREMENTS:
         worst = max(s.worst()[name] for s in per_session) if per_session else float("nan")
+        if name in ("velocity_sar", "acceleration_sar"):  # one number per session: RMS over sessions
+            j = 0 if name == "velocity_sar" else 1
+            vals = np.array([s.sar_band[j] for s in per_session])
+            rms = float(np.sqrt(np.mean(vals**2))) if vals.size else float("nan")
+            rows.append({"name": name, "limit": limit, "value": worst, "rms": rms, "unit": unit,
+                         "met": bool(worst <= limit)})
+            continue
         series = {
             "apc_position": [s.apc_pos_ksk for s in per_session],
             "apc_position_los": [s.apc_pos_los[:, None] for s in per_session],
