@@ -22,6 +22,10 @@ included) in another. Sections:
                   (flight.duration_s): wall s and peak memory, to show linearity
 * ``montecarlo``  20 runs of a scenario on all cores (micronav.campaign's LocalEngine if
                   present, else a ProcessPoolExecutor over pipeline.execute(scn, run))
+* ``cli``         the whole process as a user runs it, on one core (taskset -c 0 where
+                  available): ``micronav --help``, ``micronav scenarios``, ``micronav run
+                  paper-1h --quiet`` warm (median of ``--cli-repeats``), and the first run
+                  with an empty numba cache (``--no-cold`` skips it)
 """
 
 from __future__ import annotations
@@ -313,6 +317,58 @@ def bench_montecarlo(args) -> dict:
     return {"runs": runs, "workers": workers, "wall_s": wall}
 
 
+# ---------------------------------------------------------------------------------------------
+def _cli_command() -> list[str]:
+    """The ``micronav`` console script next to this interpreter (what a user runs), or
+    ``python -m micronav.cli``; on one core with ``taskset -c 0`` where taskset exists."""
+    import shutil
+
+    script = Path(sys.executable).with_name("micronav")
+    cmd = [str(script)] if script.is_file() else [sys.executable, "-m", "micronav.cli"]
+    taskset = shutil.which("taskset")
+    return ([taskset, "-c", "0"] if taskset else []) + cmd
+
+
+def _timed_process(cmd: list[str], env: dict | None = None) -> tuple[float, float]:
+    """(wall s, CPU s of the child: user + system) of one run of ``cmd``; raises with the
+    tail of its stderr if it fails."""
+    import resource
+
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    w0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - w0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def bench_cli(args) -> dict:
+    """The whole process as a user runs it (issue 14): ``micronav --help``, ``micronav
+    scenarios`` and ``micronav run paper-1h --quiet`` (warm: after one warm-up run, numba's
+    caches in place; median of ``--cli-repeats``), then the first run with an empty numba
+    cache (``NUMBA_CACHE_DIR`` set to a new directory: every kernel compiled, the cost of the
+    first run after a fresh install)."""
+    base = _cli_command()
+    out = {"command": " ".join(base), "repeats": args.cli_repeats}
+    with tempfile.TemporaryDirectory() as tmp:
+        run = base + ["run", "paper-1h", "--out", str(Path(tmp) / "out"), "--quiet", "--force"]
+        for name, cmd in (("help", base + ["--help"]), ("scenarios", base + ["scenarios"]), ("run_paper_1h", run)):
+            _timed_process(cmd)  # warm-up: page cache, numba caches, .pyc
+            times = [_timed_process(cmd) for _ in range(args.cli_repeats)]
+            wall, cpu = statistics.median(t[0] for t in times), statistics.median(t[1] for t in times)
+            _line(f"micronav {' '.join(cmd[len(base):len(base) + 2])} (whole process)", wall, cpu,
+                  "walls " + ", ".join(f"{t[0]:.2f}" for t in times) + " s")
+            out[name] = {"wall_s": wall, "cpu_s": cpu, "walls_s": [t[0] for t in times]}
+        if not args.no_cold:
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba-cache"))
+            wall, cpu = _timed_process(run, env)
+            _line("micronav run paper-1h, empty numba cache", wall, cpu, "(every kernel compiled)")
+            out["run_paper_1h_cold"] = {"wall_s": wall, "cpu_s": cpu}
+    return out
+
+
 def bench_gnss(args) -> dict:
     import bench_gnss  # benchmarks/ is on sys.path when run_all.py runs as a script
 
@@ -327,6 +383,7 @@ SECTIONS = {
     "gnss": bench_gnss,
     "pipeline": bench_pipeline,
     "montecarlo": bench_montecarlo,
+    "cli": bench_cli,
 }
 
 
@@ -337,6 +394,8 @@ def main(argv=None) -> int:
     ap.add_argument("--durations", default="3600,7200,14400", help="flight lengths for 'pipeline', s")
     ap.add_argument("--mc-scenario", default="paper-fig6")
     ap.add_argument("--json", help="also write the figures to this file")
+    ap.add_argument("--cli-repeats", type=int, default=3, help="runs of each command in 'cli' (median)")
+    ap.add_argument("--no-cold", action="store_true", help="'cli' without the run on an empty numba cache")
     args = ap.parse_args(argv)
     args.durations = [float(x) for x in args.durations.split(",") if x]
     import micronav
