@@ -4,11 +4,12 @@ the switches' input checks, the kind world unchanged with them off, and the budg
 from __future__ import annotations
 
 import hashlib
+import json
 
 import numpy as np
 import pytest
 
-from micronav import cli, scenario, world
+from micronav import budget, cli, scenario, world
 from micronav.core.sensor_spec import imu_preset
 from micronav.core.types import ImuSamples
 from micronav.core.units import DEG
@@ -314,3 +315,32 @@ def test_hard_radar_runs_in_a_session():
     kind = _radar_obs(_short(), f)
     for o, k in zip(obs, kind, strict=True):
         assert o.t == k.t and 1e-5 < abs(o.v_los_mps - k.v_los_mps) < 0.05  # mm/s-level, not metres
+
+
+# ------------------------------------------------------------------------------------------
+# The budget
+# ------------------------------------------------------------------------------------------
+
+
+def test_budget_rows_and_all_equals_the_plain_run(tmp_path, capsys):
+    from micronav import pipeline
+
+    sets = SHORT + ["world.radar_doppler_bias=true", "world.gravity_field=true"]
+    assert cli.main(["budget", "paper-1h", "--out", str(tmp_path), "--quiet"] + sum([["--set", s] for s in sets], [])) == 0
+    b = json.loads((tmp_path / "budget.json").read_text())
+    assert [r["source"] for r in b["rows"]] == ["all", "gravity_field", "radar_doppler_bias", "kind"]
+    for r in b["rows"]:
+        assert set(budget.BUDGET_KEYS) <= set(r)
+    plain = {r["name"]: r["value"] for r in pipeline.execute(scenario.load("paper-1h", sets), 0).requirements}
+    for k in budget.BUDGET_KEYS:
+        assert b["rows"][0][k] == plain[k]
+    kind = {r["name"]: r["value"] for r in pipeline.execute(_short(), 0).requirements}
+    assert b["rows"][-1]["apc_position"] == kind["apc_position"]
+    assert (tmp_path / "budget.png").stat().st_size > 10000
+    assert "radar_doppler_bias" in capsys.readouterr().out
+
+
+def test_budget_without_sources_is_a_one_line_error(tmp_path, capsys):
+    assert cli.main(["budget", "paper-1h", "--out", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no [world] error source" in err

@@ -31,6 +31,11 @@ def _parser() -> argparse.ArgumentParser:
     info = gsub.add_parser("info", help="what a RINEX observation or navigation file holds")
     info.add_argument("file", type=Path)
     info.add_argument("--json", action="store_true", help="print one JSON object")
+    b = sub.add_parser("budget", help="error budget: run a scenario with each [world] error source removed in turn")
+    b.add_argument("scenario", help="built-in name or TOML file with [world] sources switched on")
+    b.add_argument("--out", type=Path, default=None, help="output directory (default out/SCENARIO-budget)")
+    b.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    b.add_argument("--quiet", action="store_true", help="no progress output")
     from micronav import cli_campaign
 
     cli_campaign.register(sub)
@@ -89,6 +94,19 @@ def _cmd_gnss(args) -> int:
     return 0
 
 
+def _cmd_budget(args) -> int:
+    from micronav import budget, scenario
+
+    scn = scenario.load(args.scenario, args.set)
+    out = args.out if args.out is not None else Path("out") / f"{scn.name}-budget"
+    say = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    result = budget.run_budget(scn, say)
+    js, png = budget.write_budget(result, out)
+    print(budget.format_table(result))
+    print(f"written to {js} and {png}")
+    return 0
+
+
 class UserError(Exception):
     """An error of the user's input, shown as one line with exit status 2."""
 
@@ -98,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     from micronav import cli_campaign
 
     handlers = {"scenarios": _cmd_scenarios, "show": _cmd_show, "run": _cmd_run, "gnss": _cmd_gnss}
+    handlers["budget"] = _cmd_budget
     handlers.update(cli_campaign.HANDLERS)
     handlers.setdefault(args.command, getattr(args, "handler", None))  # a registered command's own handler
     try:
