@@ -291,6 +291,16 @@ def test_bad_options_are_one_line_errors(argv, msg, capsys, tmp_path):
     assert err.count("\n") == 1 and msg in err
 
 
+def test_a_session_index_the_run_lacks_is_a_one_line_error(capsys, tmp_path):
+    from micronav import cli
+
+    rc = cli.main(["sar", "ideal", "--session", "99", "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1
+    assert "--session 99: the scenario has no session of that index (its first 8: 0, 1, 2, 3, 4, 5, 6, 7)" in err
+    assert not (tmp_path / "o").exists()
+
+
 def test_command_writes_sar_json_and_figures(tmp_path, capsys):
     """micronav sar on the ideal scenario (1 s aperture, one target, PGA): every field of
     the issue for the three trajectories, IRW within 2 % of theory, and a PNG."""

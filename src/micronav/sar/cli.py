@@ -25,8 +25,9 @@ def register(subparsers) -> None:
                     "trajectory (and PGA), write sar.json and one PNG per target.")
     p.add_argument("scenario", help="built-in name or TOML file")
     p.add_argument("--out", type=Path, default=None, help="output directory (default out/sar/SCENARIO)")
-    p.add_argument("--session", default="0", metavar="K|all",
-                   help=f"session index (default 0) or 'all' ({ALL_SAMPLE} sessions spread over the run)")
+    p.add_argument("--session", default=None, metavar="K|all",
+                   help="session index, as in sessions.nc (default: the run's first session), or 'all' "
+                        f"({ALL_SAMPLE} sessions spread over the run)")
     p.add_argument("--targets", default="3x3", metavar="RxA",
                    help="target grid: ground-range x along-track counts (default 3x3; spacing sar.target_spacing_m)")
     p.add_argument("--autofocus", default=None, metavar="pga", help="also autofocus the estimated images: 'pga'")
@@ -37,9 +38,9 @@ def register(subparsers) -> None:
     p.set_defaults(handler=cmd_sar)
 
 
-def _session_choice(text: str):
-    if text == "all":
-        return "all"
+def _session_choice(text: str | None):
+    if text is None or text == "all":
+        return text
     try:
         k = int(text)
     except ValueError:
@@ -77,8 +78,9 @@ def cmd_sar(args) -> int:
         raise FileExistsError(f"output directory {out} exists; choose another --out or pass --force")
     radar = focus.Radar.from_config(scn.sar)
     run_scn = scn
-    if choice != "all":  # sessions after K are not needed
-        cap = choice + 1 if scn.sessions.max_sessions is None else min(scn.sessions.max_sessions, choice + 1)
+    if choice != "all":  # later sessions are not needed: session index K is at most the (K+1)-th of the run
+        need = 1 if choice is None else choice + 1
+        cap = need if scn.sessions.max_sessions is None else min(scn.sessions.max_sessions, need)
         run_scn = scn.model_copy(update={"sessions": scn.sessions.model_copy(update={"max_sessions": cap})})
     progress = not args.quiet
     t_start = time.monotonic()
@@ -86,10 +88,14 @@ def cmd_sar(args) -> int:
     n = len(result.records)
     if choice == "all":
         picks = sorted({int(round(x)) for x in np.linspace(0, n - 1, min(n, ALL_SAMPLE))})
+    elif choice is None:
+        picks = [0]
     else:
-        if choice >= n:
-            raise ValueError(f"--session {choice}: the scenario has {n} session(s) (0 to {n - 1})")
-        picks = [choice]
+        picks = [i for i, r in enumerate(result.records) if r.session.index == choice]
+        if not picks:
+            idx = [r.session.index for r in result.records]
+            raise ValueError(f"--session {choice}: the scenario has no session of that index (its first "
+                             f"{len(idx)}: {', '.join(map(str, idx[:8]))}{' ...' if len(idx) > 8 else ''})")
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -101,9 +107,7 @@ def cmd_sar(args) -> int:
         rows += sar_session.target_rows(images, radar)
         sessions.append({"index": int(rec.session.index), "t0_s": float(rec.session.t0),
                          "n_targets": len(images.targets), "pixel_pulses": images.pixel_pulses,
-                         "echo_mib_per_target": images.echo_bytes / 2**20, "seconds": images.seconds,
-                         "pga_phase_rms_rad": None if images.pga_phase is None
-                         else float(np.sqrt(np.mean(images.pga_phase[images.pga_phase != 0] ** 2)))})
+                         "echo_mib_per_target": images.echo_bytes / 2**20, "seconds": images.seconds})
         for ti in images.targets:
             name = f"session{rec.session.index:03d}_target{ti.index}.png"
             title = (f"{scn.name}, session {rec.session.index}, target {ti.index} (ground range "
