@@ -27,7 +27,7 @@ pytest_plugins = ["pytester"]
 # Node-id patterns (fnmatch, matched against ``item.nodeid``, which is relative to the
 # repository root, e.g. "tests/test_x.py::test_y[param]"). A whole file: "tests/test_x.py::*".
 # Seconds are `pytest --durations` on the shared 2-core machine under load (call + the setup
-# of the module fixtures that only these tests use).
+# of the module fixtures that only these tests use); about twice the CPU time.
 SLOW: tuple[str, ...] = (
     # campaigns through worker processes, a dask cluster, kill -9 and Ctrl-C (20-75 s each)
     "tests/test_campaign.py::test_kill_9_then_resume_gives_the_same_campaign",
@@ -53,14 +53,32 @@ SLOW: tuple[str, ...] = (
     # the fused main-filter loop against the Python loop, one fault case each (~1 s each);
     # the clean case stays in the quick tier (QUICK below)
     "tests/test_main_filter_fused.py::test_fused_loop_is_bit_identical_to_the_python_loop*",
-    # gravity gradient and geodetic kernels on a large grid (4.5 s)
+    # gravity gradient and geodetic kernels on a large grid (4.5 s); set-change offsets (1.7 s)
     "tests/test_kernels.py::test_gravity_gradient_and_geodetic_kernels_match_numpy",
+    "tests/test_kernels.py::test_set_change_offsets_kernel_matches_numpy",
+    # the whole filter against its numpy oracle (4 s)
+    "tests/test_main_filter.py::test_whole_filter_matches_the_numpy_oracle",
+    # fresh interpreters: the numba cache directory (5.5 s) and what each module imports
+    # (~1 s each; one module stays in the quick tier, QUICK below)
+    "tests/test_imports.py::test_kernels_are_cached_in_numba_cache_dir",
+    "tests/test_imports.py::test_output_and_simulation_modules_import_light*",
+    # long statistical runs of the harder world (1.5-3.5 s each)
+    "tests/test_world_hard.py::test_coloured_radar_noise_sigma_and_correlation",
+    "tests/test_world_hard.py::test_boresight_constant_plus_drift_statistics",
+    # SAR images: the command with its figures (2.7 s), scene-wide PGA (2 s), the quadratic
+    # phase error cases (1.2 s each)
+    "tests/test_sar.py::test_command_writes_sar_json_and_figures",
+    "tests/test_sar.py::test_scene_wide_pga_cannot_fix_an_error_that_varies_across_the_scene",
+    "tests/test_sar.py::test_quadratic_phase_error_broadens_as_theory_and_pga_removes_it*",
+    # Allan deviation of the simulated oscillators (0.7 s each)
+    "tests/test_gnss_sim.py::test_oscillator_allan_deviation*",
 )
 
 # Exact node ids that stay in the quick tier although a SLOW pattern matches them: one
 # representative of a parametrised family.
 QUICK: tuple[str, ...] = (
     "tests/test_main_filter_fused.py::test_fused_loop_is_bit_identical_to_the_python_loop[clean]",
+    "tests/test_imports.py::test_output_and_simulation_modules_import_light[micronav.io.results]",
 )
 
 
