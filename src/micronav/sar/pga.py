@@ -37,7 +37,7 @@ def _support(power: np.ndarray, floor_db: float) -> np.ndarray:
     return power > power.max() * 10.0 ** (floor_db / 10.0)
 
 
-def estimate_phase(img: np.ndarray, window_px: int, floor_db: float = -30.0) -> np.ndarray:
+def estimate_phase(img: np.ndarray, window_px: int, floor_db: float = -20.0) -> np.ndarray:
     """One PGA estimate (steps 1-4) on ``img`` (n_az, lines): the phase error on the centred
     spectrum bins, zero mean and no linear trend over the spectrum's support (bins within
     ``floor_db`` of the strongest)."""
@@ -82,10 +82,15 @@ def apply_phase(img: np.ndarray, phase: np.ndarray) -> np.ndarray:
     return np.fft.ifft(np.fft.ifftshift(G, axes=0), axis=0)
 
 
-def pga(img: np.ndarray, iterations: int = 10, tol: float = 0.005, min_window_px: int = 8,
-        lines: int | None = None) -> PgaResult:
+def pga(img: np.ndarray, iterations: int = 10, tol: float = 0.005, min_window_px: int = 16,
+        lines: int | None = None, floor_db: float = -20.0) -> PgaResult:
     """Phase gradient autofocus of ``img`` (n_az, n_lines) complex; ``lines``: use only the
-    that many strongest range lines for the estimate (default all)."""
+    that many strongest range lines for the estimate (default all); ``floor_db`` the spectrum's
+    support (bins within that of the strongest). The window never shrinks below
+    ``min_window_px`` (16 px = 4 resolution cells at the default 4 px per cell: narrower, the
+    estimate is smoothed over n / window bins and misses the errors of higher order; on
+    paper-fig5's sessions 0, 10, 20 a floor of -20 dB and 16 px leave the PSLR within 0.06 dB
+    of the ideal, 8 px and -30 dB up to 0.8 dB, docs/sar.md)."""
     img = np.asarray(img, dtype=complex)
     if img.ndim != 2 or img.shape[0] < 8:
         raise ValueError(f"pga: a 2-D image with at least 8 azimuth samples expected, got shape {img.shape}")
@@ -101,7 +106,7 @@ def pga(img: np.ndarray, iterations: int = 10, tol: float = 0.005, min_window_px
             strongest = np.argsort(np.max(np.abs(out), axis=0))[::-1][:lines]
             use = out[:, strongest]
         width = max(min_window_px, min(width, 2 * _mean_width_px(use, -10.0)))
-        phi = estimate_phase(use, width)
+        phi = estimate_phase(use, width, floor_db)
         out = apply_phase(out, phi)
         total += phi
         if np.sqrt(np.mean(phi[phi != 0.0] ** 2)) < tol if np.any(phi != 0.0) else True:
