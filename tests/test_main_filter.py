@@ -98,6 +98,9 @@ def _observations(t_ep, ant_pos, ant_vel, clk_b, clk_rate, sats, sig_pr, sig_prr
     rho = np.linalg.norm(d, axis=-1)
     u = d / rho[..., None]
     rate = np.einsum("msi,msi->ms", u, ant_vel[:, None, :] - sv)
+    # the rate of the range at the receive time holds the light-time factor (tests/test_rate_model.py)
+    sv_i = sv + np.cross(earth.OMEGA_IE_E, sp)
+    rate = rate / (1.0 - np.einsum("msi,msi->ms", u, sv_i) / C_LIGHT)
     sat_clk = np.tile(np.linspace(-1e-4, 1e-4, S), (M, 1))
     sat_drift = np.full((M, S), 1e-11)
     up = ant_pos / np.linalg.norm(ant_pos, axis=-1, keepdims=True)
@@ -302,8 +305,12 @@ def test_ideal_imu_in_a_coordinated_turn_from_the_trajectory_generator():
 
 
 # ----------------------------------------------------------------------------- consistency
+# the Monte Carlo world draws its IMU biases as the Gauss-Markov processes of this config, so the
+# filter is run with the matching decaying model (bias_decay): the test is of the filter's
+# algebra when its model is exact (the random-walk default is for real biases, issue 11)
 MC_CFG = mf.MainFilterConfig(
     accel_vrw=8e-4, gyro_arw=3e-5, accel_gm_sigma=5e-3, accel_gm_tau=300.0, gyro_gm_sigma=5e-6, gyro_gm_tau=300.0,
+    bias_decay=True,
     clock_bias_sigma0=30.0, clock_drift_sigma0=1.0, alt_bias_sigma=3.0, alt_bias_tau=600.0,
     lever_gnss_b=tuple(LEVER_GNSS), lever_alt_b=tuple(LEVER_ALT), pr_floor_m=0.0, prr_floor_mps=0.0,
     alt_floor_m=0.0, gate_sigma=math.inf, **CORE,
@@ -852,3 +859,35 @@ def test_whole_filter_matches_the_numpy_oracle():
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert list(a.events) == list(b.events)
     assert a.pr_excluded[np.isclose(a.epoch_t, 10.0)].item() == 1  # the outlier (epoch 100)
+
+
+def test_a_constant_accelerometer_bias_is_tracked_without_the_gauss_markov_lag():
+    """Issue 11: the turn-on bias (and, in level flight, scale factor and misalignment times
+    g) is a constant. A decaying Gauss-Markov bias state pulls its estimate toward zero between
+    updates, so it lags the truth; the default random walk with the same short-time growth does
+    not. A constant 1.7e-2 m/s^2 (3 x 5.8e-4 g, paper-1h's worst case) over 300 s of straight
+    flight: the steady-state error of the estimate."""
+    t, pos, vel, C, imu0 = _line_truth(300.0)
+    sats = _constellation(pos[0], 8, seed=3)
+    ba_true = np.array([0.004, 0.017, -0.006])
+    dt = 1.0 / 200.0
+    imu = ImuSamples(t, imu0.dtheta_b, imu0.dvel_b + ba_true * dt)
+    idx = np.arange(0, len(t), 20)
+    # noise-free measurements (with their stated sigmas): what is left is the model's own lag
+    obs = _observations(t[idx], pos[idx] + C @ LEVER_GNSS, vel[idx], 3.0e4 + 2.0 * t[idx], np.full(len(idx), 2.0),
+                        sats, 0.5, 0.02)
+    lag = {}
+    for decay in (False, True):
+        cfg = mf.MainFilterConfig.from_imu_spec(imu_preset("paper"), lever_gnss_b=tuple(LEVER_GNSS), bias_decay=decay,
+                                                **CORE)
+        res = mf.run_main_filter(imu, obs, None, strapdown.NavState(pos[0], vel[0], C), P0_NAV, cfg,
+                                 clock=(3.0e4, 2.0))
+        late = res.epoch_t >= 150.0
+        lag[decay] = (res.accel_bias_b[late] - ba_true).mean(axis=0)
+        sigma = res.sigma[late][:, L.ba].mean(axis=0)
+    # the vertical (body y) channel, the one gravity and GNSS make observable in straight flight
+    # decaying: -0.43 mm/s^2, the lag paper-1h showed (-0.49); random walk: +0.13 mm/s^2, the
+    # leak of the unobservable horizontal biases (3-4 mm/s^2 here) through the 0.02 rad tilt
+    # of the body y axis
+    assert abs(lag[True][1]) > 0.3e-3 and abs(lag[True][1]) < 0.5 * sigma[1], (lag, sigma)
+    assert abs(lag[False][1]) < 0.5 * abs(lag[True][1]), lag

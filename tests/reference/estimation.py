@@ -97,16 +97,20 @@ def pseudorange_rate_rows(model, nav, obs, k):
     v_ant = nav.vel_e + w_e + cross_rows(lever_e[None, :], earth.OMEGA_IE_E)[0]
     v_rel = v_ant - obs.sat_vel_e[k, ch]
     rate = np.einsum("ij,ij->i", u, v_rel)
+    # the light-time factor 1 / (1 - u . v_sat_inertial / c) on the geometric part and its rows
+    sat_vel_i = obs.sat_vel_e[k, ch] + np.cross(earth.OMEGA_IE_E, obs.sat_pos_e[k, ch])
+    kf = 1.0 / (1.0 - np.einsum("ij,ij->i", u, sat_vel_i) / C_LIGHT)
     clock_rate = ((nav.clock_bias_m - nav.clock_bias_prev_m) / nav.rate_interval_s if model.clock_mean_rate
                   else nav.clock_drift_mps)
-    h = rate + clock_rate - C_LIGHT * obs.sat_clk_drift[k, ch]
+    h = kf * rate + clock_rate - C_LIGHT * obs.sat_clk_drift[k, ch]
     g = (v_rel - u * rate[:, None]) / rho[:, None]
     H = np.zeros((ch.size, L.n))
-    H[:, L.pos] = g
-    H[:, L.vel] = u
+    H[:, L.pos] = kf[:, None] * g
+    H[:, L.vel] = kf[:, None] * u
     # a x (U x u) = -(U x u) x a = (u x U) x a
-    H[:, L.att] = cross_rows(g, lever_e) + cross_rows(u, w_e) - cross_rows(cross_rows(u, earth.OMEGA_IE_E), lever_e)
-    H[:, L.bg] = cross_rows(u @ nav.C_e_b, model.lever_b)
+    H[:, L.att] = kf[:, None] * (cross_rows(g, lever_e) + cross_rows(u, w_e)
+                                 - cross_rows(cross_rows(u, earth.OMEGA_IE_E), lever_e))
+    H[:, L.bg] = kf[:, None] * cross_rows(u @ nav.C_e_b, model.lever_b)
     if model.clock_mean_rate:
         H[:, L.clock_bias] = 1.0 / nav.rate_interval_s
         H[:, L.clock_bias_prev] = -1.0 / nav.rate_interval_s

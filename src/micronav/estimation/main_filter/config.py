@@ -32,6 +32,14 @@ class MainFilterConfig:
     noise densities; ``accel_gm_sigma`` (m/s^2), ``gyro_gm_sigma`` (rad/s) the stationary
     1-sigma of the Gauss-Markov bias states and ``accel_gm_tau``, ``gyro_gm_tau`` (s) their
     correlation times (``inf``: random constants). The bias prior is the stationary sigma.
+    ``bias_decay``: whether the bias states decay as those Gauss-Markov processes (True, the
+    paper's model) or are random walks driven by the same noise density ``2 sigma^2 / tau``
+    (False, the default). The default is what the bias is: its largest parts -- the turn-on
+    bias, and in level flight scale factor and misalignment times gravity -- are constant over
+    the flight, and a decaying state pulls its estimate of a constant toward zero between
+    updates; the estimate then lags the truth (by 0.49 mm/s^2 in the vertical of ``paper-1h``,
+    which drifted every session upward by +0.65 mm/s^2; issue 11). The random walk keeps the
+    Gauss-Markov's short-time growth, so the filter follows the instability as before.
 
     ``imu_per_step``: IMU increments per filter step (2 at 200 Hz -> 100 Hz).
     Receiver clock: ``clock_h0`` (s) and ``clock_h_2`` (1/s), the white-frequency and
@@ -91,6 +99,7 @@ class MainFilterConfig:
     gyro_gm_sigma: float
     gyro_gm_tau: float
     imu_per_step: int = 2
+    bias_decay: bool = False
     clock_h0: float = 2e-19
     clock_h_2: float = 2e-20
     clock_bias_sigma0: float = 30.0

@@ -138,7 +138,10 @@ class MainFilter(RangeBiasSlots):
         self.dx = np.zeros(self.n)
         self.omega_ib_b = self.C_e_b.T @ earth.OMEGA_IE_E  # at rest relative to the Earth until the first step
         self._prev = (np.zeros(3), np.zeros(3))
-        self._inv_tau = (_inv_tau(config.accel_gm_tau), _inv_tau(config.gyro_gm_tau), _inv_tau(config.alt_bias_tau))
+        # the IMU bias states: random walks unless the config asks for decaying Gauss-Markov ones
+        decay = config.bias_decay
+        self._inv_tau = (_inv_tau(config.accel_gm_tau) if decay else 0.0, _inv_tau(config.gyro_gm_tau) if decay else 0.0,
+                         _inv_tau(config.alt_bias_tau))
         self._q = config.process_noise_density()
         Ux = skew(earth.OMEGA_IE_E)
         F0 = np.zeros((L.n, L.n))

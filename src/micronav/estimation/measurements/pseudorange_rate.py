@@ -2,11 +2,18 @@
 
 Prediction at the estimated state, positive for an opening range:
 
-    h(x_hat) = u . (v_ant - v_sat) + clock_rate_hat - c ddt_sat,
+    h(x_hat) = k u . (v_ant - v_sat) + clock_rate_hat - c ddt_sat,
     v_ant    = v_hat + C_hat (omega_ib_b x l) - U x (C_hat l)     (= v + C (omega_eb_b x l))
+    k        = 1 / (1 - u . (v_sat + U x r_sat) / c)
 
 with ``u`` the unit vector receiver minus satellite (:func:`.pseudorange.line_of_sight`),
 ``omega_ib_b`` the compensated gyro rate, ``U`` the Earth rate and ``l`` the antenna lever.
+``k`` is the light-time factor: the receiver measures the rate of the range at its receive
+time t, and the signal left the satellite at t - tau(t) with c tau = |r_sat(t - tau) -
+r_ant(t)|, so d(c tau)/dt = k u . (v_ant - v_sat) with the satellite's inertial velocity in
+``k``. Leaving it out errs by about (u . v_sat)^2 / c, up to 2 mm/s, larger for low satellites:
+it biased the handed-over vertical velocity by -1.9 mm/s (issue 11; tests/test_rate_model.py
+checks the model against a numerically differenced light-time solution).
 
 The receiver clock's part depends on what the receiver reports. A carrier-derived rate is the
 phase advance over the last epoch, so its clock term is the *mean* clock rate over that epoch,
@@ -21,13 +28,13 @@ With ``dX`` estimated minus true, ``C_hat = (I - [phi x]) C``, ``omega_hat = ome
 ``v_rel = v_ant - v_sat``, ``g = (v_rel - u (u . v_rel)) / rho`` (the change of ``u . v_rel``
 with the antenna position), ``a = C l`` and ``w = C (omega_ib_b x l)``:
 
-    H_vel = u^T,   H_pos = g^T,
-    H_att = (g x a + u x w - a x (U x u))^T,
-    H_bg  = ((C^T u) x l)^T,
+    H_vel = k u^T,   H_pos = k g^T,
+    H_att = k (g x a + u x w - a x (U x u))^T,
+    H_bg  = k ((C^T u) x l)^T,
     H_clock_bias = 1 / D, H_clock_bias_prev = -1 / D   (mean rate)  or  H_clock_drift = 1.
 
-The ionospheric and tropospheric rates and the rotation of the Earth during the signal flight
-(a few mm/s) are not modelled: they go into the error floor with the receiver's unmodelled
+(``k`` itself changes with the state by v_sat / (c rho) ~ 1e-10 per metre: left out.) The
+ionospheric and tropospheric rates are not modelled: they go into the error floor with the receiver's unmodelled
 rate errors. The nav context attributes are those listed in :mod:`.pseudorange`, plus, for
 the mean rate, ``clock_bias_prev_m`` and ``rate_interval_s`` (D, None when there is no
 previous epoch: then the rates are not usable).
@@ -91,7 +98,9 @@ class PseudorangeRateModel:
         w_e = nav.C_e_b @ cross_rows(nav.omega_ib_b[None, :], self.lever_b)[0]
         v_ant = nav.vel_e + w_e + cross_rows(lever_e[None, :], earth.OMEGA_IE_E)[0]
         v_rel = v_ant - obs.sat_vel_e[k, ch]
-        rate = np.einsum("ij,ij->i", u, v_rel)
+        sat_vel_i = obs.sat_vel_e[k, ch] - cross_rows(obs.sat_pos_e[k, ch], earth.OMEGA_IE_E)  # + U x r_sat
+        light = 1.0 / (1.0 - np.einsum("ij,ij->i", u, sat_vel_i) / C_LIGHT)  # the light-time factor
+        rate = light * np.einsum("ij,ij->i", u, v_rel)
         h = rate + self._clock_rate(nav) - C_LIGHT * obs.sat_clk_drift[k, ch]
         return h, lever_e, w_e, rho, u, v_rel, rate
 
@@ -168,9 +177,17 @@ def rows_kernel(pos, vel, C, omega, clk, clk_prev, interval, drift, mean_rate, l
         rho = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         u0, u1, u2 = d0 / rho, d1 / rho, d2 / rho
         vr0, vr1, vr2 = va0 - sat_vel[s, 0], va1 - sat_vel[s, 1], va2 - sat_vel[s, 2]
+        # the rate of the range at the receive time (module docstring, (M-21)): the light time
+        # shortens as the range does, so the geometric rate is divided by 1 - u . v_sat_i / c
+        # (v_sat_i the satellite's inertial velocity in the receive-time ECEF axes)
+        vi0 = sat_vel[s, 0] - omega_e[2] * sat_pos[s, 1] + omega_e[1] * sat_pos[s, 2]
+        vi1 = sat_vel[s, 1] - omega_e[0] * sat_pos[s, 2] + omega_e[2] * sat_pos[s, 0]
+        vi2 = sat_vel[s, 2] - omega_e[1] * sat_pos[s, 0] + omega_e[0] * sat_pos[s, 1]
+        kf = 1.0 / (1.0 - (u0 * vi0 + u1 * vi1 + u2 * vi2) / c_light)
         rate = u0 * vr0 + u1 * vr1 + u2 * vr2
-        h = rate + clock_rate - c_light * sat_drift[s]
-        g0, g1, g2 = (vr0 - u0 * rate) / rho, (vr1 - u1 * rate) / rho, (vr2 - u2 * rate) / rho
+        h = kf * rate + clock_rate - c_light * sat_drift[s]
+        g0, g1, g2 = kf * (vr0 - u0 * rate) / rho, kf * (vr1 - u1 * rate) / rho, kf * (vr2 - u2 * rate) / rho
+        u0, u1, u2 = kf * u0, kf * u1, kf * u2  # the rows below are linear in u: they take the factor
         for j in range(H.shape[1]):
             H[m, j] = 0.0
         H[m, ip], H[m, ip + 1], H[m, ip + 2] = g0, g1, g2
