@@ -70,6 +70,9 @@ SLOW: tuple[str, ...] = (
     "tests/test_sar.py::test_command_writes_sar_json_and_figures",
     "tests/test_sar.py::test_scene_wide_pga_cannot_fix_an_error_that_varies_across_the_scene",
     "tests/test_sar.py::test_quadratic_phase_error_broadens_as_theory_and_pga_removes_it*",
+    # the blocked GNSS simulation against the numpy oracle over a set change, jammed, L1+L2
+    # (10 s; the other cases stay quick)
+    "tests/test_gnss_sim.py::test_blocked_simulation_equals_the_whole_run_reference[[]set-change-jammed-dual[]]",
     # Allan deviation of the simulated oscillators (0.7 s each)
     "tests/test_gnss_sim.py::test_oscillator_allan_deviation*",
 )
