@@ -24,14 +24,11 @@ more per step, and were slower.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 from numba.cpython.unsafe.numbers import trailing_zeros
 
 from micronav._numba import dot3_fma, fma
-from micronav.core import earth
 from micronav.core._kernels import (  # noqa: F401  (HAVE_LIBM_POW, geodetic_frame: read here by the callers)
     HAVE_LIBM_POW,
     _rotvec_to_dcm_one,

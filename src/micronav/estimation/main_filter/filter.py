@@ -37,11 +37,9 @@ from micronav.estimation.main_filter.state import (
     UpdateStats,
     _stats,
 )
-from micronav.estimation.measurements import pseudorange as pr_meas
-from micronav.estimation.measurements import pseudorange_rate as prr_meas
 from micronav.estimation import measurements
 from micronav.estimation.measurements.base import ScalarContext, kernel_columns
-from micronav.estimation.measurements.altimeter import AltimeterContext, AltimeterModel
+from micronav.estimation.measurements.altimeter import AltimeterModel
 from micronav.estimation.measurements.pseudorange import PseudorangeModel
 from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
 from micronav.estimation.terrain_grid import TerrainGrid

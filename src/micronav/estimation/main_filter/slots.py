@@ -5,8 +5,6 @@ satellite appears, freed ``range_bias_retention_s`` after it was last tracked (s
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from micronav.estimation.main_filter.state import LAYOUT
