@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
-from scipy import stats as sps
 
 from micronav.core.rotations import dcm_to_rotvec, skew
 from micronav.estimation.layout import MICRONAV15 as L
@@ -109,6 +108,8 @@ def nees(err, cov) -> np.ndarray:
 
 def nees_bounds(dof: int, n_samples: int, prob: float = 0.95) -> tuple[float, float]:
     """Two-sided ``prob`` bounds of the mean NEES of ``n_samples`` consistent samples."""
+    from scipy import stats as sps  # deferred: scipy.stats costs ~0.5 s of import in every campaign worker
+
     a = (1.0 - prob) / 2.0
     lo, hi = sps.chi2.ppf([a, 1.0 - a], dof * n_samples)
     return float(lo / n_samples), float(hi / n_samples)
