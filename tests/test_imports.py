@@ -89,28 +89,51 @@ def test_oscillator_flicker_bank_matches_lfilter(monkeypatch):
 
 # -- numba's cache directory ---------------------------------------------------------------
 
-def test_numba_cache_fallback_when_nothing_is_writable(tmp_path):
-    from micronav._numba_cache import ensure_writable_cache
+def _pkg(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "kern.py").write_text("from numba import njit\n@njit(cache=True)\ndef f(x):\n    return x + 1\n")
+    (pkg / "sub" / "plain.py").write_text("def g():\n    return 2\n")
+    return pkg
 
-    env = {"HOME": str(tmp_path)}
-    got = ensure_writable_cache(tmp_path / "pkg", environ=env, writable=lambda p: False)
-    assert got is not None and "micronav-numba-cache" in got
-    assert env["NUMBA_CACHE_DIR"] == got
 
+def test_numba_cache_is_keyed_by_the_kernel_sources(tmp_path):
+    """numba keys its cache by each function's own file, so a kernel calling another module's
+    kernel would load stale code after that module changed: the directory is keyed by the
+    text of every kernel module instead."""
+    from micronav._numba_cache import configure_cache, kernel_source_key
 
-def test_numba_cache_choice_kept_when_writable_or_set(tmp_path):
-    from micronav._numba_cache import ensure_writable_cache, writable_dir
-
+    pkg = _pkg(tmp_path)
+    k0 = kernel_source_key(str(pkg))
+    (pkg / "sub" / "plain.py").write_text("def g():\n    return 3\n")  # no kernel: same key
+    assert kernel_source_key(str(pkg)) == k0
+    (pkg / "kern.py").write_text((pkg / "kern.py").read_text().replace("x + 1", "x + 2"))
+    k1 = kernel_source_key(str(pkg))
+    assert k1 != k0 and len(k1) == 12
     env = {}
-    assert ensure_writable_cache(tmp_path / "pkg", environ=env) is None  # in-tree __pycache__ writable
-    assert (tmp_path / "pkg" / "__pycache__").is_dir() and env == {}
-    seen = []
-    # in-tree not writable, the user-wide cache is: numba's own order stands
-    assert ensure_writable_cache(tmp_path / "pkg", environ={"XDG_CACHE_HOME": str(tmp_path / "xdg")},
-                                 writable=lambda p: (seen.append(p), "xdg" in p)[1]) is None
-    assert seen[-1] == str(tmp_path / "xdg" / "numba")
+    got = configure_cache(pkg, environ=env)
+    assert got == str(pkg / "__pycache__" / f"numba-{k1}") and env["NUMBA_CACHE_DIR"] == got
+    (pkg / "__pycache__" / f"numba-{k0}").mkdir()  # an older cache beside it is removed
+    (pkg / "__pycache__" / "kern.cpython-311.pyc").write_text("")  # python's own files stay
+    configure_cache(pkg, environ={})
+    assert not (pkg / "__pycache__" / f"numba-{k0}").exists()
+    assert (pkg / "__pycache__" / "kern.cpython-311.pyc").exists() and (pkg / "__pycache__" / f"numba-{k1}").exists()
+
+
+def test_numba_cache_falls_back_and_keeps_the_users_choice(tmp_path):
+    from micronav._numba_cache import configure_cache, writable_dir
+
+    pkg = _pkg(tmp_path)
+    # in-tree not writable: the user-wide cache
+    env = {"XDG_CACHE_HOME": str(tmp_path / "xdg")}
+    got = configure_cache(pkg, environ=env, writable=lambda p: "xdg" in p)
+    assert got.startswith(str(tmp_path / "xdg" / "micronav" / "numba-"))
+    # nothing writable: the temp directory, per user
+    env = {"HOME": str(tmp_path)}
+    got = configure_cache(pkg, environ=env, writable=lambda p: False)
+    assert "micronav-numba-cache" in got and env["NUMBA_CACHE_DIR"] == got
     env = {"NUMBA_CACHE_DIR": "/somewhere"}  # the user's choice is never overridden
-    assert ensure_writable_cache(tmp_path / "pkg", environ=env, writable=lambda p: False) is None
+    assert configure_cache(pkg, environ=env, writable=lambda p: False) is None
     assert env == {"NUMBA_CACHE_DIR": "/somewhere"}
     (tmp_path / "file.txt").write_text("x")
     assert not writable_dir(str(tmp_path / "file.txt" / "sub"))  # cannot be made: a file is in the way

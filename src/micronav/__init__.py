@@ -15,6 +15,6 @@ Conventions (defined once, in full, in ``docs/conventions.md``):
 
 __version__ = "0.1.0"
 
-from micronav._numba_cache import ensure_writable_cache as _ensure_writable_cache
+from micronav._numba_cache import configure_cache as _configure_cache
 
-_ensure_writable_cache()
+_configure_cache()

@@ -24,7 +24,7 @@ Measurement equations (receive time ``t``, GPS time ``gps_time0 + t``; channel o
 * ``D[x]`` is the mean rate of ``x`` over the last epoch, ``(x_k - x_{k-1}) / dt``: the
   carrier loop measures how the phase advanced, and white frequency noise of the oscillator
   has no instantaneous value. The geometric part is instantaneous.
-* Carrier phase sign as RINEX and the real receiver data in ``shared/data/gnss``:
+* Carrier phase sign as RINEX and the real receiver data in ``tests/data/gnss``:
   ``lambda Phi`` follows the pseudorange (it *increases* with range), ``Pdot = -lambda f_D``.
   (The docstring of :class:`~micronav.core.types.GnssObservations` says "decreases": that
   contradicts RINEX and the data; this module follows the data.)
