@@ -601,3 +601,80 @@ def epoch_test(nu, S, thresholds, w_threshold: float, max_exclusions: int):
                                             int(max_exclusions), excluded, w)
     return excluded[:n_excl].tolist(), float(T), float(thr), bool(ok), w
 
+# ---------------------------------------------------------------------------------- compiled FDE of one epoch
+#: per-row codes of the pseudoranges set by :func:`fde_screen` (beyond the update's USED = 1,
+#: GATED = 0, INVALID = -1 of :mod:`micronav.estimation.kalman_update`)
+QUARANTINED, ALARMED, EXCLUDED, NOT_PROCESSED = 2, 3, 4, 5
+
+
+@njit(cache=True)
+def _count_quar(quar):
+    c = 0
+    for i in range(quar.shape[0]):
+        if quar[i]:
+            c += 1
+    return c
+
+
+@njit(cache=True)
+def fde_screen(nu, S, z, bz, prn, quar, fde_on, chi2_tab, w_thr, max_excl, cusum_k, cusum_h, bias_zthr, g_pos, g_neg,
+               flag, cand):
+    """The satellite FDE of one epoch's m pseudoranges before their updates (module
+    docstring): the rows of satellites in quarantine (``quar``) are flagged QUARANTINED; the
+    others' CUSUM ``g_pos``, ``g_neg`` (by PRN, in place) and range-bias statistic ``bz``
+    raise alarms (ALARMED); alarms of most of the satellites at once reject the epoch instead
+    (the alarms withdrawn); the rest (``cand``, the first n_cand entries) go through the
+    epoch chi-square test with exclusions (:func:`_epoch_test_kernel`, EXCLUDED). ``nu``,
+    ``S``, ``z`` the innovations, their covariance and normalised values; ``flag`` enters as
+    NOT_PROCESSED. Returns ``(rejected, n_cand, tested, T)``: the epoch rejected, the
+    candidates, whether the epoch test ran and its statistic."""
+    m = nu.shape[0]
+    rejected = False
+    tested = False
+    T = 0.0
+    # accumulated per-satellite tests (the satellites not in quarantine)
+    n_cand = 0
+    for i in range(m):
+        if quar[i]:
+            flag[i] = QUARANTINED
+            continue
+        if fde_on and np.isfinite(z[i]):
+            p = prn[i]
+            g_pos[p] = max(0.0, g_pos[p] + z[i] - cusum_k)
+            g_neg[p] = max(0.0, g_neg[p] - z[i] - cusum_k)
+            if max(g_pos[p], g_neg[p]) > cusum_h or abs(bz[i]) > bias_zthr:
+                flag[i] = ALARMED
+                continue
+        cand[n_cand] = i
+        n_cand += 1
+    # most satellites alarming at once is an epoch fault (a time tag, the receiver clock),
+    # not a satellite fault: the epoch is rejected and the alarms withdrawn
+    n_alarm = 0
+    for i in range(m):
+        if flag[i] == ALARMED:
+            n_alarm += 1
+    if n_alarm >= 2 and 2 * n_alarm > m - _count_quar(quar):
+        for i in range(m):
+            if flag[i] == ALARMED:
+                g_pos[prn[i]] = 0.0
+                g_neg[prn[i]] = 0.0
+                flag[i] = NOT_PROCESSED
+        rejected = True
+        n_cand = 0
+    # epoch consistency test and exclusions
+    if fde_on and n_cand > 0:
+        nu_c = np.empty(n_cand)
+        S_c = np.empty((n_cand, n_cand))
+        for a in range(n_cand):
+            nu_c[a] = nu[cand[a]]
+            for b in range(n_cand):
+                S_c[a, b] = S[cand[a], cand[b]]
+        excl = np.empty(n_cand, dtype=np.int64)
+        w = np.empty(n_cand)
+        n_excl, T, thr, ok = _epoch_test_kernel(nu_c, S_c, chi2_tab, w_thr, max_excl, excl, w)
+        tested = True
+        for e in range(n_excl):
+            flag[cand[excl[e]]] = EXCLUDED
+        if not ok:
+            rejected = True
+    return rejected, n_cand, tested, T

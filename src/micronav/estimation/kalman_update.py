@@ -18,7 +18,13 @@ import numpy as np
 from numba import njit
 
 from micronav.core._kernels import rotvec_left
-from micronav.estimation.integrity import _epoch_test_kernel
+from micronav.estimation.integrity import (  # noqa: F401  (the row codes, re-exported)
+    ALARMED,
+    EXCLUDED,
+    NOT_PROCESSED,
+    QUARANTINED,
+    fde_screen,
+)
 
 #: outcome codes of :func:`sequential_update` per row
 USED, GATED, INVALID = 1, 0, -1
@@ -176,22 +182,13 @@ def innovation_covariance(H, P, R):
 # ---------------------------------------------------------------------------------- one epoch
 #: status codes of :func:`epoch_update`
 EPOCH_OK, EPOCH_REJECTED, EPOCH_COAST, EPOCH_NO_GNSS = 0, 1, 2, 3
-#: per-row codes of the pseudoranges in :func:`epoch_update` (beyond USED / GATED / INVALID)
-QUARANTINED, ALARMED, EXCLUDED, NOT_PROCESSED = 2, 3, 4, 5
+#: per-row codes of the pseudoranges in :func:`epoch_update` (beyond USED / GATED / INVALID):
+#: QUARANTINED, ALARMED, EXCLUDED, NOT_PROCESSED, defined with the FDE in :mod:`.integrity`
 #: index of the entries of the ``stats`` output of :func:`epoch_update` (``ST_SC_*``: the registered
 #: scalar models of :mod:`micronav.estimation.measurements`, processed by the fused correction)
 (ST_PR_USED, ST_PR_REJ, ST_PRR_USED, ST_PRR_REJ, ST_ALT_USED, ST_ALT_REJ, ST_NIS, ST_PR_EXCL, ST_PRR_DISC, ST_T,
  ST_NIS_PR, ST_NIS_PRR, ST_NIS_ALT, ST_SC_USED, ST_SC_REJ, ST_NIS_SC) = range(16)
 N_STATS = 16
-
-
-@njit(cache=True)
-def _count_quar(quar):
-    c = 0
-    for i in range(quar.shape[0]):
-        if quar[i]:
-            c += 1
-    return c
 
 
 @njit(cache=True)
@@ -223,52 +220,14 @@ def _epoch_kernel(P, dx, y, H, R, prn, slot, n0, range_bias, slot_sigma2, quar, 
                 sig2 = slot_sigma2[s]
                 var = max(sig2 - P[n0 + s, n0 + s], 0.1 * sig2)
                 bz[i] = (range_bias[s] - dx[n0 + s]) / np.sqrt(var)
-        # accumulated per-satellite tests (the satellites not in quarantine)
-        n_cand = 0
+        # the satellite FDE (integrity.fde_screen): quarantine, CUSUM and bias alarms, epoch test
         cand = np.empty(m, dtype=np.int64)
-        for i in range(m):
-            if quar[i]:
-                flag[i] = QUARANTINED
-                continue
-            if fde_on and np.isfinite(z[i]):
-                p = prn[i]
-                g_pos[p] = max(0.0, g_pos[p] + z[i] - cusum_k)
-                g_neg[p] = max(0.0, g_neg[p] - z[i] - cusum_k)
-                if max(g_pos[p], g_neg[p]) > cusum_h or abs(bz[i]) > bias_zthr:
-                    flag[i] = ALARMED
-                    continue
-            cand[n_cand] = i
-            n_cand += 1
-        # most satellites alarming at once is an epoch fault (a time tag, the receiver clock),
-        # not a satellite fault: the epoch is rejected and the alarms withdrawn
-        n_alarm = 0
-        for i in range(m):
-            if flag[i] == ALARMED:
-                n_alarm += 1
-        if n_alarm >= 2 and 2 * n_alarm > m - _count_quar(quar):
-            for i in range(m):
-                if flag[i] == ALARMED:
-                    g_pos[prn[i]] = 0.0
-                    g_neg[prn[i]] = 0.0
-                    flag[i] = NOT_PROCESSED
-            status = EPOCH_REJECTED
-            n_cand = 0
-        # epoch consistency test and exclusions
-        if fde_on and n_cand > 0:
-            nu_c = np.empty(n_cand)
-            S_c = np.empty((n_cand, n_cand))
-            for a in range(n_cand):
-                nu_c[a] = nu[cand[a]]
-                for b in range(n_cand):
-                    S_c[a, b] = S[cand[a], cand[b]]
-            excl = np.empty(n_cand, dtype=np.int64)
-            w = np.empty(n_cand)
-            n_excl, T, thr, ok = _epoch_test_kernel(nu_c, S_c, chi2_tab, w_thr, max_excl, excl, w)
+        rejected, n_cand, tested, T = fde_screen(nu, S, z, bz, prn, quar, fde_on, chi2_tab, w_thr, max_excl, cusum_k,
+                                                 cusum_h, bias_zthr, g_pos, g_neg, flag, cand)
+        if tested:
             stats[ST_T] = T
-            for e in range(n_excl):
-                flag[cand[excl[e]]] = EXCLUDED
-            if not ok:
-                status = EPOCH_REJECTED
+        if rejected:
+            status = EPOCH_REJECTED
         n_use = 0
         for a in range(n_cand):
             if flag[cand[a]] == NOT_PROCESSED:
