@@ -87,3 +87,71 @@ def test_the_checker_sees_imports_inside_functions_and_relative_ones(tmp_path):
     assert sorted(got) == [(2, "micronav.estimation"), (4, "micronav.estimation"), (5, "micronav.pipeline"),
                            (6, "micronav.evaluation")]
     assert {_part(m) for _, m in got} & FORBIDDEN["simulation"] == {"estimation", "pipeline", "evaluation"}
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(SRC.parent).with_suffix("")
+    return ".".join(rel.parts[:-1] if rel.parts[-1] == "__init__" else rel.parts)
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> the micronav modules it imports, at module level or in a function (an import
+    of ``a.b.c`` also runs the packages ``a`` and ``a.b``)."""
+    mods = {_module_name(p): p for p in _modules()}
+
+    def resolve(name):
+        parts = name.split(".")
+        while parts:
+            if ".".join(parts) in mods:
+                return ".".join(parts)
+            parts.pop()
+        return None
+
+    graph = {}
+    for name, path in mods.items():
+        tree = ast.parse(path.read_text())
+        pkg = tuple(name.split(".")) if path.name == "__init__.py" else tuple(name.split(".")[:-1])
+        out = set()
+        for node in ast.walk(tree):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names if a.name.split(".")[0] == "micronav"]
+            elif isinstance(node, ast.ImportFrom):
+                base = (".".join(pkg[: len(pkg) - node.level + 1] + ((node.module,) if node.module else ()))
+                        if node.level else (node.module or ""))
+                if base.split(".")[0] == "micronav":
+                    targets = [f"{base}.{a.name}" for a in node.names] + [base]
+            for t in targets:
+                r = resolve(t)
+                if r is None or r == name or name.startswith(r + "."):  # a package is set up before its modules
+                    continue
+                out.add(r)
+                parts = r.split(".")
+                out.update(p for p in (".".join(parts[:k]) for k in range(2, len(parts)))
+                           if p in mods and not name.startswith(p + ".") and p != name)
+        graph[name] = out
+    return graph
+
+
+def test_no_import_cycles_even_through_imports_inside_functions():
+    """Issue 9: no cycle, and no function-level import that hides one. Function-level imports
+    count as edges, so one is allowed only for what it is for: deferring a heavy module."""
+    graph = _import_graph()
+    assert "micronav.pipeline" in graph and "micronav.gnss.rinex" in graph
+    state, stack, cycles = {}, [], []
+
+    def visit(v):
+        state[v] = 1
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if state.get(w) == 1:
+                cycles.append(stack[stack.index(w):] + [w])
+            elif w not in state:
+                visit(w)
+        stack.pop()
+        state[v] = 2
+
+    for v in sorted(graph):
+        if v not in state:
+            visit(v)
+    assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)

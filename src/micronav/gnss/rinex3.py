@@ -35,7 +35,7 @@ from micronav.gnss._rinex_text import (
     _record_numbers,
     _skip_blank,
 )
-from micronav.gnss.rinex import (
+from micronav.gnss._rinex_records import (
     _NAV_FIELDS,
     _NAV_OPTIONAL,
     MixedObs,
