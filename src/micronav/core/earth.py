@@ -1,4 +1,4 @@
-"""WGS-84 Earth model: geodesy, local-level frames, normal gravity, Earth rate (spec section 2).
+"""WGS-84 Earth model: geodesy, local-level frames, normal gravity, Earth rate (docs/model.md §2.3, (M-2)–(M-5)).
 
 The normal frame ``n`` is the paper's NSK: x north, y up, z east (a right-handed triad).
 All functions are pure, vectorised over leading axes, SI and radians.
@@ -10,13 +10,13 @@ import numpy as np
 
 #: WGS-84 semi-major axis, m
 A = 6378137.0
-#: WGS-84 first eccentricity squared (spec section 2)
+#: WGS-84 first eccentricity squared (docs/model.md §2.1, §2.3)
 E2 = 6.69437999014e-3
 #: WGS-84 flattening
 F = 1.0 / 298.257223563
 #: semi-minor axis, m
 B = A * (1.0 - F)
-#: Earth rotation rate, rad/s (the paper's value, spec section 2; WGS-84 uses 7.292115e-5)
+#: Earth rotation rate, rad/s (the paper's value, docs/model.md §2.3, (M-3); WGS-84 uses 7.292115e-5)
 OMEGA_E = 7.292116e-5
 #: Earth gravitational constant incl. atmosphere, m^3/s^2 (WGS-84)
 GM = 3.986004418e14
@@ -41,7 +41,7 @@ def radii_of_curvature(lat):
 
 
 def geodetic_to_ecef(lat, lon, h):
-    """ECEF position (..., 3) of geodetic (lat, lon rad, h m); the paper's x0, y0, z0 at t0 (spec 6)."""
+    """ECEF position (..., 3) of geodetic (lat, lon rad, h m); the paper's x0, y0, z0 at t0 (docs/model.md (M-4), (M-40))."""
     lat = np.asarray(lat, dtype=float)
     lon = np.asarray(lon, dtype=float)
     h = np.asarray(h, dtype=float)
@@ -86,7 +86,7 @@ def ecef_to_geodetic(pos_e):
 
 
 def C_n_e(lat, lon):
-    """ECEF -> normal frame (x north, y up, z east) DCM, shape (..., 3, 3) (spec section 2).
+    """ECEF -> normal frame (x north, y up, z east) DCM, shape (..., 3, 3) (docs/model.md §2.3, (M-2)).
 
     Rows are the north, up and east unit vectors at (lat, lon) in ECEF; this is the product
     R_z(-pi/2)-type rotation chain of the paper written out directly.
@@ -141,7 +141,7 @@ def somigliana(lat, h=0.0):
 
 
 def earth_rate_n(lat):
-    """Earth rate in the normal frame (north, up, east): Omega_E (cos lat, sin lat, 0) (spec 2)."""
+    """Earth rate in the normal frame (north, up, east): Omega_E (cos lat, sin lat, 0) (docs/model.md §2.3, (M-3))."""
     lat = np.asarray(lat, dtype=float)
     return OMEGA_E * np.stack([np.cos(lat), np.sin(lat), np.zeros_like(lat)], axis=-1)
 

@@ -5,7 +5,7 @@ Naming rule: ``C_a_b`` takes a vector in frame b into frame a. Frame rotations
 space gets coordinates ``R_i(angle) @ v`` in axes turned by ``angle`` about axis i. For a
 frame turning at rate ``w`` about its axis i, d/dt R_i = -[w e_i x] R_i.
 
-Paper's Euler convention (spec section 2): heading psi, pitch theta, roll gamma, with
+Paper's Euler convention (docs/model.md §2.2, (M-1)): heading psi, pitch theta, roll gamma, with
 ``C_b_n = M_{b,g} = R_x(gamma) @ R_z(theta) @ R_y(psi)`` in the frames n = (north, up, east)
 and b = (forward, up, starboard). Hence positive psi turns the nose from north towards
 west (true heading = -psi), positive theta raises the nose, positive gamma lowers the
@@ -73,7 +73,7 @@ def R_z(angle):
 
 
 def euler_to_C_b_n(psi, theta, gamma):
-    """Normal-to-body DCM ``M_{b,g} = R_x(gamma) R_z(theta) R_y(psi)`` (spec section 2)."""
+    """Normal-to-body DCM ``M_{b,g} = R_x(gamma) R_z(theta) R_y(psi)`` (docs/model.md §2.2, (M-1))."""
     return R_x(gamma) @ R_z(theta) @ R_y(psi)
 
 

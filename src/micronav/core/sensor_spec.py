@@ -5,7 +5,7 @@ sensor errors from it, the estimators build their process-noise and prior models
 (:func:`imu_noise_model`, :func:`gauss_markov_discrete`). This module imports only numpy, the
 standard library and ``micronav.core``.
 
-Error model (spec section 4, "generalised parametric models"), per sensor triad, every value a
+Error model (docs/model.md §4, (M-13)–(M-15); the paper's "generalised parametric models"), per sensor triad, every value a
 1-sigma figure, the same for the three axes, SI units::
 
     measured = (I + diag(s) + M) @ true + b + x(t) + w(t)   [+ G @ f_b(t) for the gyros]
@@ -79,7 +79,7 @@ def _check_fields(obj: Any, prefix: str) -> None:
 
 @dataclass(frozen=True)
 class AccelSpec:
-    """Accelerometer triad errors, 1 sigma, SI (spec section 4, the accelerometer list).
+    """Accelerometer triad errors, 1 sigma, SI (docs/model.md §4, (M-13)–(M-15), the accelerometer list).
 
     Attributes
     ----------
@@ -116,7 +116,7 @@ class AccelSpec:
 
 @dataclass(frozen=True)
 class GyroSpec:
-    """Gyro triad errors, 1 sigma, SI (spec section 4, the gyro list; section 8 item 4).
+    """Gyro triad errors, 1 sigma, SI (docs/model.md §4, (M-13)–(M-15), the gyro list; §11 item 4).
 
     Attributes
     ----------
@@ -156,14 +156,14 @@ class GyroSpec:
 
 @dataclass(frozen=True)
 class ImuSpec:
-    """A strapdown IMU: accelerometer and gyro triads and the output rate (spec sections 1, 5).
+    """A strapdown IMU: accelerometer and gyro triads and the output rate (docs/model.md §1 (R5); §8, §10.2).
 
     Attributes
     ----------
     accel : AccelSpec
     gyro : GyroSpec
     rate_hz : float
-        Nominal output rate, Hz (the paper's micronavigation runs at 200 Hz, spec section 5).
+        Nominal output rate, Hz (the paper's micronavigation runs at 200 Hz, docs/model.md §8, §10.2).
     """
 
     accel: AccelSpec = AccelSpec()
@@ -200,7 +200,7 @@ class ImuSpec:
 _PAPER_RATE_HZ = 200.0
 
 _PAPER = ImuSpec(
-    # Accelerometers: the requirement of spec section 6 ("needed to meet the APC accuracy").
+    # Accelerometers: the requirement of the paper's earlier simulations, docs/model.md §11 and the table of §4 ("needed to meet the APC accuracy").
     accel=AccelSpec(
         bias=5.8e-4 * G0,  # "bias 5.8e-4 g": the constant turn-on bias, 1 sigma
         bias_instability=5.8e-5 * G0,  # "bias stability 5.8e-5 g": the Gauss-Markov sigma
@@ -211,7 +211,7 @@ _PAPER = ImuSpec(
         scale_factor=1.5e-3 * PERCENT,  # "<= 1.5e-3 %/g": read as 1.5e-3 % = 15 ppm (linear)
         misalignment=5.0 * ARCSEC,  # not given: typical of a calibrated navigation-grade IMU
     ),
-    # Gyros: laser gyros GL-3D, spec section 8 item 4.
+    # Gyros: laser gyros GL-3D, docs/model.md §11 item 4 and the table of §4.
     gyro=GyroSpec(
         bias=0.0008 * DEG_PER_H,  # constant drift: no number given, "bias stability" reused
         bias_instability=0.0008 * DEG_PER_H,  # "bias stability 0.0008 deg/h (1 sigma)"
@@ -294,7 +294,7 @@ def imu_preset(name: str) -> ImuSpec:
     Parameters
     ----------
     name : {'paper', 'navigation', 'tactical', 'ideal'}
-        ``'paper'``: the paper's sensors (spec sections 6 and 8 item 4), with these readings of
+        ``'paper'``: the paper's sensors (docs/model.md §11, its item 4 and the table of §4), with these readings of
         its terse figures:
 
         * accelerometers (section 6): bias 5.8e-4 g = the constant turn-on bias (1 sigma);
@@ -525,7 +525,7 @@ class ImuNoiseModel:
 
 
 def imu_noise_model(spec: ImuSpec) -> ImuNoiseModel:
-    """Continuous-time noise densities and Gauss-Markov parameters of ``spec`` (spec section 4).
+    """Continuous-time noise densities and Gauss-Markov parameters of ``spec`` (docs/model.md §4, (M-13)–(M-15)).
 
     Parameters
     ----------
