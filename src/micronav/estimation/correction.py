@@ -1,5 +1,5 @@
 """Correction of a session by the radar velocity: recursive least squares through the
-transition of the error model over [t0, T] (spec section 7, eq. 6-10, Fig. 3).
+transition of the error model over [t0, T] (docs/model.md §10.3–§10.5, (M-45)–(M-50); the paper's eq. 6-10, Fig. 3).
 
 Each measurement j at t_j observes dX(t_j) = Phi(t_j, t0) dX(t0) + w_j; the estimate is of
 dX(t0): ``y_j = H_j Phi_j dX0 + (H_j w_j + v_j)``, processed as sequential scalar updates in

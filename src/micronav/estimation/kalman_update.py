@@ -1,4 +1,4 @@
-"""Kalman update kernels of the main filter (spec section 5): the gated sequential scalar
+"""Kalman update kernels of the main filter (docs/model.md §9.4, (M-37)): the gated sequential scalar
 updates in Joseph form, the innovation covariance of a batch of rows, the epoch update (the
 pseudoranges screened by the satellite FDE of :mod:`micronav.estimation.integrity`, then the
 rates, then the altimeter) and the closed-loop feedback. Each kernel sits behind a plain

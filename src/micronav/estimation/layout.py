@@ -1,4 +1,4 @@
-"""Old name of :mod:`micronav.estimation.state_layout` (issue 9, item 6): the same module object."""
+"""Old name of :mod:`micronav.estimation.state_layout` (docs/architecture.md): the same module object."""
 import sys
 
 from micronav.estimation import state_layout as _state_layout

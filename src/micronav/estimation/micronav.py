@@ -1,4 +1,4 @@
-"""Old name of :mod:`micronav.estimation.session` (the session run; issue 9, item 6): the same module object."""
+"""Old name of :mod:`micronav.estimation.session` (the session run; docs/architecture.md): the same module object."""
 import sys
 
 from micronav.estimation import session as _session

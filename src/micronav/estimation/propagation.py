@@ -1,4 +1,4 @@
-"""Propagation kernels of the main filter (spec section 5), each behind a plain function.
+"""Propagation kernels of the main filter (docs/model.md §9.2, (M-32), (M-33)), each behind a plain function.
 
 * :func:`propagate_covariance` -- the covariance propagation over one interval between
   measurement instants: the product of the 100 Hz step transitions ``Phi_k = I + A_k +

@@ -1,9 +1,9 @@
 """Micronavigation: the 200 Hz strapdown INS of one SAR session in KSK, corrected at the
-session end by the radar's line-of-sight velocity (spec sections 6-7, eq. 2-10).
+session end by the radar's line-of-sight velocity (docs/model.md §10.1–§10.4; §10.5; the paper's eq. 2-10, (M-40)–(M-50)).
 
 The mechanised point is the IMU point B; the APC is at ``lever_apc_imu_b = a - l`` from B,
 so ``R_A = R_B + M^T (a - l)``: with one IMU this is the paper's R_A = M^T a + R with the
-IMU lever arm l compensated exactly (spec 6). The KSK origin is the handed-over position of
+IMU lever arm l compensated exactly (docs/model.md (M-47)). The KSK origin is the handed-over position of
 the centre of mass O at t0.
 """
 
@@ -25,7 +25,7 @@ from micronav.estimation.measurements.radar_los import RadarLosContext, RadarLos
 
 @dataclass(frozen=True)
 class Handover:
-    """The main algorithm's state at the session start t0 (spec 3, 6).
+    """The main algorithm's state at the session start t0 (docs/model.md §2.4; §9.6, (M-39), §10.1).
 
     ``lat``, ``lon`` (rad), ``h`` (m): IMU point B; ``vel_n`` (3,) its Earth-relative
     velocity in the normal frame at B; ``C_n_b`` attitude; ``accel_bias_b`` (m/s^2) and
@@ -93,7 +93,7 @@ class SessionSolution:
 
 
 def start_state(handover: Handover, lever_imu_b) -> tuple[strapdown.EarthFixedFrame, strapdown.NavState]:
-    """KSK at the handed-over O(t0) and B's initial state in it (spec 6, x0 y0 z0)."""
+    """KSK at the handed-over O(t0) and B's initial state in it (docs/model.md (M-4), (M-40), x0 y0 z0)."""
     pos_b_e, C_n_e = _geodetic(handover.lat, handover.lon, handover.h)
     C_e_n = C_n_e.T
     C_e_b = C_e_n @ handover.C_n_b

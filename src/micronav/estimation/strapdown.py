@@ -3,7 +3,7 @@
 One mechanisation serves both algorithms: the frame ``f`` is any frame fixed to the Earth,
 given by its origin (ECEF, m) and the constant DCM ``C_f_e``. With ``C_f_e = I`` and a zero
 origin it is ECEF (the main algorithm); with ``C_f_e = C_n_e(lat0, lon0)`` and the origin at
-O(t0) it is the session frame KSK (micronavigation, spec section 6). In an Earth-fixed frame
+O(t0) it is the session frame KSK (micronavigation, docs/model.md §10.1, §10.2). In an Earth-fixed frame
 the paper's equations read
 
     (2)  dR/dt = V,   dV/dt = N*_f + g*(R) - 2 U x V
@@ -46,12 +46,12 @@ class EarthFixedFrame:
     @staticmethod
     def ksk(lat0: float, lon0: float, h0: float) -> "EarthFixedFrame":
         """The session frame KSK: the normal frame (north, up, east) at (lat0, lon0, h0),
-        origin there, frozen (fixed to ECEF) for the whole session (spec section 2)."""
+        origin there, frozen (fixed to ECEF) for the whole session (docs/model.md §2.1)."""
         return EarthFixedFrame(earth.geodetic_to_ecef(lat0, lon0, h0), earth.C_n_e(lat0, lon0))
 
     @property
     def omega_ie_f(self) -> np.ndarray:
-        """Earth rate U in f (spec 2: Omega_E (cos phi_k, sin phi_k, 0) in KSK)."""
+        """Earth rate U in f (docs/model.md §2.3, (M-3): Omega_E (cos phi_k, sin phi_k, 0) in KSK)."""
         return self.C_f_e @ earth.OMEGA_IE_E
 
     def to_e(self, pos_f):

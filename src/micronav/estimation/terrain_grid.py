@@ -1,6 +1,6 @@
 """The filter's terrain model: a digital elevation model on a latitude/longitude grid.
 
-The altimeter update (spec 5, :mod:`.measurements.altimeter`) needs the height of the
+The altimeter update (docs/model.md §9.3, (M-36), :mod:`.measurements.altimeter`) needs the height of the
 ground above the WGS-84 ellipsoid under the aircraft. A real navigation processor reads it
 from a DEM; so does this one: :class:`TerrainGrid` holds heights (m) at the nodes of a
 regular grid in geodetic latitude and longitude (rad) and interpolates them bilinearly.

@@ -1,4 +1,4 @@
-"""The main algorithm: a tightly coupled IMU/GNSS/altimeter error-state EKF (spec section 5, Fig. 2).
+"""The main algorithm: a tightly coupled IMU/GNSS/altimeter error-state EKF (docs/model.md §8, §9; the paper's Fig. 2).
 
 One "integral" extended Kalman filter at 100 Hz mechanises the IMU point B in ECEF with the
 strapdown of eq. (2)-(4) (:func:`micronav.estimation.strapdown.integrate`, the frame
@@ -74,10 +74,10 @@ attitude through exp, biases, clock, range biases) and reset to zero. A NaN meas
 absent; with fewer than ``min_satellites`` usable pseudoranges the epoch's GNSS measurements
 are not used and the filter coasts on the IMU (and the altimeter).
 
-Faulty input (issue 5): :func:`run_main_filter` repairs the IMU stream (gaps, duplicates,
+Faulty input (docs/robustness.md): :func:`run_main_filter` repairs the IMU stream (gaps, duplicates,
 NaN, time-tag jumps) and the receiver's time tags first, undoes a correction that would
 leave a non-finite state, and records everything it did in ``MainFilterResult.events``
-(:class:`~micronav.estimation.integrity.FilterEvents`; docs/robustness.md).
+(:class:`~micronav.estimation.integrity.FilterEvents`).
 
 Speed: the per-epoch work (the rows of every measurement, the FDE, the sequential updates,
 the feedback) and the covariance propagation are numba kernels (the measurement models' row

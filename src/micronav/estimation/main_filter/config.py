@@ -38,7 +38,7 @@ class MainFilterConfig:
     bias, and in level flight scale factor and misalignment times gravity -- are constant over
     the flight, and a decaying state pulls its estimate of a constant toward zero between
     updates; the estimate then lags the truth (by 0.49 mm/s^2 in the vertical of ``paper-1h``,
-    which drifted every session upward by +0.65 mm/s^2; issue 11). The random walk keeps the
+    which drifted every session upward by +0.65 mm/s^2; docs/accuracy.md). The random walk keeps the
     Gauss-Markov's short-time growth, so the filter follows the instability as before.
 
     ``imu_per_step``: IMU increments per filter step (2 at 200 Hz -> 100 Hz).

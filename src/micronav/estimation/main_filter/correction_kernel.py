@@ -1,4 +1,4 @@
-"""The fused correction of one main-filter node (spec section 5): the rows of every
+"""The fused correction of one main-filter node (docs/model.md §9.3–§9.5, (M-34)–(M-38)): the rows of every
 measurement of the node (the pseudoranges and rates of one receiver epoch, the altimeter
 samples joining it), the epoch update of :mod:`micronav.estimation.kalman_update`, the rows
 of the registered scalar models at the node (formed by their ``linearize`` before the call)

@@ -51,7 +51,7 @@ class MainFilterResult:
     covariance with cross terms (of the :data:`LAYOUT` states: the range-bias states are
     marginalised out). ``layout`` names the states.
 
-    Integrity (issue 5): ``events`` the :class:`~micronav.estimation.integrity.FilterEvents`
+    Integrity (docs/robustness.md): ``events`` the :class:`~micronav.estimation.integrity.FilterEvents`
     (what the filter did: outages, exclusions, slips, IMU and time-tag repairs);
     ``pr_excluded`` (E,) pseudoranges excluded by the FDE, ``prr_discarded`` (E,) rates
     discarded (cycle slips, excluded satellites, missed receiver epochs); ``nis_pr``,
@@ -151,7 +151,7 @@ def run_main_filter(imu: ImuSamples, gnss: GnssObservations | None, altimeter, n
     less than 0.1 s after it (after that epoch's pseudoranges and rates: the m + 1 updates),
     else at its own node; then the estimate is fed back.
 
-    Faulty input (issue 5, docs/robustness.md): the IMU stream is first made regular and
+    Faulty input (docs/robustness.md): the IMU stream is first made regular and
     finite by :func:`~micronav.estimation.integrity.sanitize_imu` (held samples over gaps and
     NaN, duplicates dropped, time-tag jumps resynchronised; the output nodes are on the
     repaired time base); receiver epochs whose tag is not after the previous one are
@@ -203,7 +203,7 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
         if terrain is None and len(t_alt):
             raise ValueError("altimeter measurements need terrain=callable(lat, lon) -> height above the ellipsoid (m)")
         # a sample joins the correction of the next GNSS epoch within _MAX_TIME_OFFSET_S (the
-        # m + 1 updates of spec 5; no extra covariance propagation), else its own node
+        # m + 1 updates of docs/model.md §9.4, (M-37); no extra covariance propagation), else its own node
         g_nodes = np.array(sorted(ev_gnss), dtype=int)
         j_alt = _snap(t_nodes, t_alt)
         ok = np.flatnonzero((j_alt >= 0) & np.isfinite(h_alt))

@@ -338,7 +338,7 @@ class MainFilter(RangeBiasSlots):
         """Every correction at the current node (no feedback yet): for each receiver epoch
         ``k`` in ``epochs`` of ``obs`` its pseudoranges then its rates, after the satellite FDE
         (:mod:`~micronav.estimation.integrity`); then the altimeter samples ``alt``, each
-        ``(height_m, sigma_m, t_meas)`` -- spec 5's m + 1 sequential scalar updates; then the
+        ``(height_m, sigma_m, t_meas)`` -- the m + 1 sequential scalar updates of docs/model.md §9.4, (M-37); then the
         samples ``scalars`` of registered scalar models, each ``(model, sample, t_meas)``
         (:func:`micronav.estimation.measurements.scalar_model`)."""
         epochs = tuple(epochs)

@@ -1,4 +1,4 @@
-"""The handover from the main filter to a micronavigation session (spec section 6): the
+"""The handover from the main filter to a micronavigation session (docs/model.md §9.6, (M-39); §10.1): the
 state and the 15-state covariance in the session's KSK axes."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The main filter's event loop as one compiled kernel (issue 5, docs/performance.md).
+"""The main filter's event loop as one compiled kernel (docs/performance.md).
 
 :func:`micronav.estimation.main_filter.run_main_filter` walks the filter's event nodes
 (GNSS epochs, altimeter samples, handovers): predict to the node, correct, feed back, store.

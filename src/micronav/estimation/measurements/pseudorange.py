@@ -1,4 +1,4 @@
-"""GNSS code pseudorange as a measurement of the main filter's error state (spec sections 4-5).
+"""GNSS code pseudorange as a measurement of the main filter's error state (docs/model.md §5.2, (M-17); §9.3, (M-34)).
 
 The receiver reports, per channel, the L1 code pseudorange ``z`` and everything the
 navigation processor derives from the broadcast message and the standard models

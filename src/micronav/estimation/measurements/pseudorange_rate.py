@@ -12,7 +12,7 @@ with ``u`` the unit vector receiver minus satellite (:func:`.pseudorange.line_of
 time t, and the signal left the satellite at t - tau(t) with c tau = |r_sat(t - tau) -
 r_ant(t)|, so d(c tau)/dt = k u . (v_ant - v_sat) with the satellite's inertial velocity in
 ``k``. Leaving it out errs by about (u . v_sat)^2 / c, up to 2 mm/s, larger for low satellites:
-it biased the handed-over vertical velocity by -1.9 mm/s (issue 11; tests/test_rate_model.py
+it biased the handed-over vertical velocity by -1.9 mm/s (docs/accuracy.md; tests/test_rate_model.py
 checks the model against a numerically differenced light-time solution).
 
 The receiver clock's part depends on what the receiver reports. A carrier-derived rate is the
