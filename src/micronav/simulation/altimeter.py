@@ -1,6 +1,6 @@
-"""Radar-altimeter measurement simulation, truth side (spec sections 4 and 5).
+"""Radar-altimeter measurement simulation, truth side (docs/model.md §6, (M-29); §9.3, (M-36)).
 
-Spec section 4 lists the altimeter's errors: a systematic height error, an error
+docs/model.md §6 (M-29) lists the altimeter's errors (after the paper): a systematic height error, an error
 proportional to height, an error proportional to flight speed, and additive random noise::
 
     h_meas(t) = h_agl(t) + bias + k_h h_agl(t) + k_v v_g(t) + n(t)
@@ -9,8 +9,8 @@ with ``h_agl`` the true height of the antenna above the terrain directly below i
 ellipsoid normal: ``h_agl = h - terrain(lat, lon)``), ``v_g`` the ground speed (horizontal
 speed relative to the Earth) and ``n`` zero-mean Gaussian noise of standard deviation
 ``sqrt(noise_m^2 + (noise_rel h_agl)^2)``, white or first-order Gauss-Markov. The
-systematic terms ``bias``, ``k_h``, ``k_v`` are the *values* of this run's errors (spec
-section 8 item 7 puts them at their 3-sigma maxima; draw them elsewhere for Monte Carlo).
+systematic terms ``bias``, ``k_h``, ``k_v`` are the *values* of this run's errors
+(docs/model.md §11 item 7 puts them at their 3-sigma maxima; draw them elsewhere for Monte Carlo).
 Where ``h_agl`` is outside ``[min_range_m, max_range_m]`` the output is NaN (no track).
 
 The altimeter's reported 1-sigma is the random part only (what the unit can state);
@@ -36,7 +36,7 @@ __all__ = ["AltimeterConfig", "AltimeterMeasurements", "simulate_altimeter", "tr
 
 @dataclass(frozen=True)
 class AltimeterConfig:
-    """Radar-altimeter parameters, SI (spec section 4).
+    """Radar-altimeter parameters, SI (docs/model.md §6, (M-29)).
 
     Defaults are of the order of a civil/military FMCW radar altimeter (accuracy of the order
     of "1 m or 1-2 % of height"); the paper gives no numbers.
@@ -109,7 +109,7 @@ def simulate_altimeter(
     rng: np.random.Generator,
     terrain: Terrain | None = None,
 ) -> AltimeterMeasurements:
-    """Simulate the radar-altimeter output along a trajectory (spec section 4).
+    """Simulate the radar-altimeter output along a trajectory (docs/model.md §6, (M-29)).
 
     Parameters
     ----------

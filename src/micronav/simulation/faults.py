@@ -1,9 +1,9 @@
-"""Truth-side fault injection (issue 5; spec sections 4 and 8): faulted copies of the receiver's observations and
+"""Truth-side fault injection (docs/robustness.md; docs/model.md §4, §5; §11): faulted copies of the receiver's observations and
 of the IMU stream, each with a record of what was injected.
 
 Every function is pure: it takes a :class:`~micronav.core.types.GnssObservations` or
 :class:`~micronav.core.types.ImuSamples`, returns a new one (the input is not modified) and
-a :class:`FaultRecord` saying what, where and when. The faults are those of issue 5 and
+a :class:`FaultRecord` saying what, where and when. The faults are those of
 docs/robustness.md:
 
 * GNSS: :func:`gnss_outage` (every satellite lost for a time, optionally no epochs at all),
@@ -101,7 +101,7 @@ def _lose(obs: GnssObservations, mask: np.ndarray, mode_lost: bool = True) -> di
 
 def gnss_outage(obs: GnssObservations, t_start: float, duration_s: float,
                 drop_epochs: bool = False) -> tuple[GnssObservations, FaultRecord]:
-    """Every satellite lost for a while (issue 5 item 1; spec section 4, loss of lock).
+    """Every satellite lost for a while (docs/model.md §5.5, loss of lock; docs/robustness.md).
 
     Parameters
     ----------
@@ -171,7 +171,7 @@ def _prn_mask(obs: GnssObservations, prn: int, t_start: float, t_end: float) -> 
 
 def pseudorange_step(obs: GnssObservations, prn: int, t_start: float, size_m: float, duration_s: float = np.inf
                      ) -> tuple[GnssObservations, FaultRecord]:
-    """A step on one satellite's pseudorange (issue 5 item 2).
+    """A step on one satellite's pseudorange (docs/robustness.md, satellite faults).
 
     Parameters
     ----------
@@ -201,7 +201,7 @@ def pseudorange_step(obs: GnssObservations, prn: int, t_start: float, size_m: fl
 
 def pseudorange_ramp(obs: GnssObservations, prn: int, t_start: float, rate_mps: float, duration_s: float = np.inf
                      ) -> tuple[GnssObservations, FaultRecord]:
-    """A ramp on one satellite's pseudorange (issue 5 item 2): the error is
+    """A ramp on one satellite's pseudorange (docs/robustness.md, satellite faults): the error is
     ``rate_mps (t - t_start)``, a slowly drifting satellite clock seen on the code only.
 
     Parameters
@@ -230,7 +230,7 @@ def pseudorange_ramp(obs: GnssObservations, prn: int, t_start: float, rate_mps: 
 
 def cycle_slip(obs: GnssObservations, prn: int, t_slip: float, cycles: int = 1,
                corrupt_rate: bool = True) -> tuple[GnssObservations, FaultRecord]:
-    """A cycle slip on one satellite (issue 5 item 3; spec section 4, carrier tracking).
+    """A cycle slip on one satellite (docs/model.md §5.4, carrier tracking; docs/robustness.md).
 
     Parameters
     ----------
@@ -273,7 +273,7 @@ def cycle_slip(obs: GnssObservations, prn: int, t_slip: float, cycles: int = 1,
 
 def gnss_time_glitch(obs: GnssObservations, t_at: float, kind: str = "backwards", shift_s: float = 0.05
                      ) -> tuple[GnssObservations, FaultRecord]:
-    """A receiver time-tag fault at one epoch (issue 5 item 3).
+    """A receiver time-tag fault at one epoch (docs/robustness.md).
 
     Parameters
     ----------
@@ -311,7 +311,7 @@ def gnss_time_glitch(obs: GnssObservations, t_at: float, kind: str = "backwards"
 
 def jamming_profile(t_start: float, ramp_s: float, hold_s: float, peak_js_db: float = 45.0,
                     antijam_gain_db: float = 0.0) -> tuple[JammerConfig, FaultRecord]:
-    """A jamming ramp (issue 5 item 1; spec section 4: loss of C/N0, of the carrier, of lock).
+    """A jamming ramp (docs/model.md §5.5, (M-28): loss of C/N0, of the carrier, of lock).
 
     Parameters
     ----------
@@ -348,7 +348,7 @@ def _imu_index(imu: ImuSamples, t_at: float) -> int:
 
 
 def imu_drop(imu: ImuSamples, t_at: float, count: int = 1) -> tuple[ImuSamples, FaultRecord]:
-    """IMU samples lost (issue 5 item 3).
+    """IMU samples lost (docs/robustness.md).
 
     Parameters
     ----------
@@ -375,7 +375,7 @@ def imu_drop(imu: ImuSamples, t_at: float, count: int = 1) -> tuple[ImuSamples, 
 
 
 def imu_duplicate(imu: ImuSamples, t_at: float) -> tuple[ImuSamples, FaultRecord]:
-    """One IMU sample delivered twice (issue 5 item 3).
+    """One IMU sample delivered twice (docs/robustness.md).
 
     Parameters
     ----------
@@ -397,7 +397,7 @@ def imu_duplicate(imu: ImuSamples, t_at: float) -> tuple[ImuSamples, FaultRecord
 
 
 def imu_nan(imu: ImuSamples, t_at: float, count: int = 1) -> tuple[ImuSamples, FaultRecord]:
-    """Non-finite IMU samples (issue 5 item 3).
+    """Non-finite IMU samples (docs/robustness.md).
 
     Parameters
     ----------
@@ -422,7 +422,7 @@ def imu_nan(imu: ImuSamples, t_at: float, count: int = 1) -> tuple[ImuSamples, F
 
 
 def imu_time_jump(imu: ImuSamples, t_at: float, shift_s: float) -> tuple[ImuSamples, FaultRecord]:
-    """The IMU clock jumps (issue 5 item 3).
+    """The IMU clock jumps (docs/robustness.md).
 
     Parameters
     ----------

@@ -1,5 +1,5 @@
 """Truth-side GNSS error processes: receiver oscillator, smooth random processes, tracking-loop
-noise formulas and cycle-slip hazard (spec sections 4 and 8, item 6).
+noise formulas and cycle-slip hazard (docs/model.md §5.3, §5.4; §11 item 6).
 
 Everything here is a pure function or a small frozen object, SI units, and draws its
 randomness only from an explicit :class:`numpy.random.Generator`.
@@ -105,7 +105,7 @@ def dbhz_to_ratio(cn0_dbhz):
 
 @dataclass(frozen=True)
 class OscillatorConfig:
-    """Power-law frequency-noise coefficients of a receiver oscillator (spec section 4).
+    """Power-law frequency-noise coefficients of a receiver oscillator (docs/model.md §5.3, (M-20), (M-21)).
 
     Attributes
     ----------

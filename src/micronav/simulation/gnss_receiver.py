@@ -1,4 +1,4 @@
-"""GNSS receiver measurement simulation, truth side (spec sections 4 and 8 item 6).
+"""GNSS receiver measurement simulation, truth side (docs/model.md §5; §11 item 6).
 
 :func:`simulate_gnss` turns a true antenna trajectory into what a multichannel GPS receiver
 delivers (:class:`micronav.core.types.GnssObservations`): per channel and epoch the L1 C/A
@@ -166,7 +166,7 @@ _NODE_S = 1.0
 
 @dataclass(frozen=True)
 class GnssReceiverConfig:
-    """Receiver and truth-error parameters, SI (spec section 4; module docstring).
+    """Receiver and truth-error parameters, SI (docs/model.md §5; module docstring).
 
     Attributes
     ----------
@@ -1106,7 +1106,7 @@ def simulate_gnss(
     rng: np.random.Generator,
     jammer: JammerConfig | None = None,
 ) -> GnssObservations:
-    """Simulate a multichannel GPS receiver on a moving antenna (spec sections 4, 8 item 6).
+    """Simulate a multichannel GPS receiver on a moving antenna (docs/model.md §5; §11 item 6).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""The gravity disturbance along the flight: anomaly and deflection of the vertical (issue 10).
+"""The gravity disturbance along the flight: anomaly and deflection of the vertical (docs/world.md).
 
 Truth side only. The estimators use normal gravity (:mod:`micronav.core.earth`); the real
 field differs from it by the gravity disturbance ``dg_n``. Its along-track model here is a

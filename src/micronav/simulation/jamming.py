@@ -1,6 +1,6 @@
-"""Jamming and the receiver's tracking modes, truth side (spec section 4).
+"""Jamming and the receiver's tracking modes, truth side (docs/model.md §5.5, (M-28)).
 
-Spec section 4 models jamming as "a loss of C/N0 with the resulting noise growth, loss of
+The paper (docs/model.md §5.5) models jamming as "a loss of C/N0 with the resulting noise growth, loss of
 carrier tracking, and loss of lock", with a jammer direction finder and a controlled-pattern
 (phased-array) antenna on board. Here:
 
@@ -124,7 +124,7 @@ class AntennaPattern:
 
 @dataclass(frozen=True)
 class JammerConfig:
-    """A jammer (spec section 4): either a transmitter or a prescribed J/S profile.
+    """A jammer (docs/model.md §5.5, (M-28)): either a transmitter or a prescribed J/S profile.
 
     Attributes
     ----------

@@ -1,11 +1,11 @@
-"""Mapping sessions: 11 s SAR windows on the straight legs, scene geometry, radar LOS (spec 1, 4, 6).
+"""Mapping sessions: 11 s SAR windows on the straight legs, scene geometry, radar LOS (docs/model.md §1, §3.3; §7, (M-12), (M-30); §10.1).
 
-A mapping process is a sequence of sessions of 11 s (spec section 1). Each session has a
-start ``t0`` and an end ``T`` (at which the radar velocity of eq. (1) is available, spec
-section 4) and looks at the centre of a mapped area on the ground. Sessions are placed back
+A mapping process is a sequence of sessions of 11 s (docs/model.md §1, §3.3). Each session has a
+start ``t0`` and an end ``T`` (at which the radar velocity of eq. (1), docs/model.md (M-30),
+is available, §7) and looks at the centre of a mapped area on the ground. Sessions are placed back
 to back on the straight legs of the flight only, where the motion is steady.
 
-Geometry (spec section 3, Fig. 1): O centre of mass, A the APC at body vector ``a(t)`` from O,
+Geometry (docs/model.md §2.4, (M-6), (M-7); the paper's Fig. 1): O centre of mass, A the APC at body vector ``a(t)`` from O,
 B the IMU at body vector ``l`` from O; the truth trajectory is that of B, so the APC is at
 ``a(t) - l`` from B (:func:`apc_trajectory`).
 """
@@ -38,7 +38,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class AntennaMotion:
-    """APC lever from the centre of mass O in body axes: ``a(t)`` (spec section 3).
+    """APC lever from the centre of mass O in body axes: ``a(t)`` (docs/model.md §2.4, (M-6), (M-7)).
 
     ``a(t) = lever_b + scan_amplitude_b sin(2 pi scan_frequency_hz t + scan_phase)`` and
     ``a_dot(t) = 2 pi scan_frequency_hz scan_amplitude_b cos(...)``.
@@ -96,7 +96,7 @@ class AntennaMotion:
 def apc_trajectory(traj: Trajectory, antenna: AntennaMotion | None = None, lever_imu_b=(0.0, 0.0, 0.0)):
     """ECEF position and Earth-relative velocity of the APC, from the truth of B.
 
-    The APC is at ``a(t) - l`` from B (spec section 3), with derivative ``a_dot(t)``.
+    The APC is at ``a(t) - l`` from B (docs/model.md §2.4, (M-6), (M-7)), with derivative ``a_dot(t)``.
 
     Parameters
     ----------
@@ -120,7 +120,7 @@ def apc_trajectory(traj: Trajectory, antenna: AntennaMotion | None = None, lever
 
 @dataclass(frozen=True)
 class Session:
-    """One mapping session (spec section 1: 11 s of coherent processing).
+    """One mapping session (docs/model.md §1, §3.3: 11 s of coherent processing).
 
     Attributes
     ----------
@@ -232,7 +232,7 @@ def plan_sessions(
     margin: float = 0.0,
     reference: str = "mid",
 ) -> list[Session]:
-    """Place mapping sessions back to back on the straight legs (spec sections 1, 8).
+    """Place mapping sessions back to back on the straight legs (docs/model.md §1, §3.3; §11).
 
     On each leg ``[t_a, t_b]`` sessions start at the first sample at or after
     ``t_a + margin`` and follow one another without gaps (the end sample of one is the start
@@ -253,7 +253,7 @@ def plan_sessions(
         segments are the legs; ``traj.t[0]`` is taken as the plan start), or explicit leg
         intervals in absolute time, s.
     duration : float
-        Session length, s (default 11, spec section 1).
+        Session length, s (default 11, docs/model.md §1, §3.3).
     depression, squint : float
         Look angles, rad (see :func:`scene_centre`). Default 30 deg depression, broadside.
     side : {'right', 'left'}
@@ -451,7 +451,7 @@ def los_angles(u_b) -> tuple[np.ndarray, np.ndarray]:
     Eq. (1) writes the line of sight in body axes as
     ``u_b = (cos alpha cos delta, sin alpha cos delta, sin delta)``, so
     ``alpha = atan2(u_y, u_x)`` and ``delta = asin(u_z)``. With this code's body axes
-    (x forward, y up, z starboard, spec section 2) taken literally, alpha lies in the
+    (x forward, y up, z starboard, docs/model.md §2.1) taken literally, alpha lies in the
     forward-up plane and delta is the angle towards starboard; a broadside right look at
     30 deg depression has alpha = -90 deg, delta = 60 deg. Only the direction cosines enter
     the measurement, so nothing depends on naming the angles.

@@ -1,4 +1,4 @@
-"""Terrain models for the radar-altimeter truth (spec section 4, the radar altimeter).
+"""Terrain models for the radar-altimeter truth (docs/model.md §6, (M-29), the radar altimeter).
 
 A terrain gives the height of the ground above the WGS-84 ellipsoid (m) at geodetic
 latitude and longitude (rad) through one method, ``height(lat, lon)``, vectorised over any

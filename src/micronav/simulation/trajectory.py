@@ -1,6 +1,6 @@
-"""Flight generator: kinematically exact truth of the IMU point B and an ideal IMU (spec 3, 6).
+"""Flight generator: kinematically exact truth of the IMU point B and an ideal IMU (docs/model.md §2.4, (M-6); §3.1, §3.2, (M-8)–(M-11)).
 
-The flight plan describes the motion of the IMU point B (spec section 3, Fig. 1). The centre
+The flight plan describes the motion of the IMU point B (docs/model.md §2.4, (M-6), (M-7); the paper's Fig. 1). The centre
 of mass O and the antenna phase centre A follow from it by body-fixed lever arms
 (:func:`lever_point`), which is exact kinematics.
 
@@ -24,7 +24,7 @@ boundaries, the *breakpoints*). From the channels:
       vel_n = V (cos fpa cos chi, sin fpa, cos fpa sin chi)
 
   and ``acc_n = d vel_n / dt`` (time derivative of the n-frame components) analytically;
-* attitude, the paper's Euler angles (spec section 2): ``psi = -chi`` (no sideslip, no
+* attitude, the paper's Euler angles (docs/model.md §2.2, (M-1)): ``psi = -chi`` (no sideslip, no
   wind; positive psi turns the nose west), ``theta = fpa + angle_of_attack`` and roll
   ``gamma = bank`` with the coordinated-turn law ``tan(bank) = V chi_dot / g`` (``g`` a
   constant of the plan, :attr:`FlightPlan.g_turn`). Positive bank lowers the starboard
@@ -466,7 +466,7 @@ def mapping_flight(
     bank : float
         Bank angle in the turns, rad.
     duration : float
-        Total duration, s (default 3600 = the paper's 1 h mapping process, spec section 1).
+        Total duration, s (default 3600 = the paper's 1 h mapping process, docs/model.md §1).
         The last leg is shortened, or, where a whole turn no longer fits, lengthened, so the
         plan lasts exactly ``duration``.
     alternate : bool or None
@@ -871,7 +871,7 @@ def generate_trajectory(
     plan : FlightPlan
         The flight of B.
     rate_hz : float
-        Sample rate, Hz (default 200, the micronavigation rate, spec section 5).
+        Sample rate, Hz (default 200, the micronavigation rate, docs/model.md §8, §10.2; R5 of §1).
     t_start : float
         Time of the plan start on the simulation time base, s.
     chunk : int
@@ -1061,7 +1061,7 @@ def lever_point(traj: Trajectory, lever_b, lever_dot_b=None, omega_eb_b=None) ->
     ``vel_P_e = vel_e + C_e_b (omega_eb_b x lever_b + lever_dot_b)``,
     where ``omega_eb_b`` is the body rate relative to the Earth (exact kinematics).
 
-    In the paper's geometry (spec section 3, Fig. 1) O is the centre of mass, the APC A is at
+    In the paper's geometry (docs/model.md §2.4, (M-6), (M-7); Fig. 1) O is the centre of mass, the APC A is at
     body vector ``a`` from O and the IMU B at ``l`` from O, so **the APC is at ``a - l`` from
     B** and O is at ``-l`` from B. A moving antenna (``a(t)``) gives a time-varying lever with
     derivative ``a_dot(t)`` (see :class:`micronav.simulation.sessions.AntennaMotion`).
