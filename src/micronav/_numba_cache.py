@@ -1,10 +1,10 @@
-"""Where numba keeps the compiled kernels between processes (issue 14).
+"""Where numba keeps the compiled kernels between processes (docs/performance.md, numba's caches and the first run).
 
 Every kernel is ``@njit(cache=True)``. numba's own cache is keyed by each function's source
 file, so a kernel that calls a kernel of *another* module (the main filter's loop calls the
 measurement rows, the session kernels call core's geodesy) is loaded from the cache after
 that other module changed: stale machine code, silently (numba issue 6845; it bit this
-project during issue 11, a filter change that seemed to do nothing). :func:`configure_cache`
+project once, a filter change that seemed to do nothing: docs/performance.md). :func:`configure_cache`
 therefore points ``NUMBA_CACHE_DIR`` at a directory named by a hash of the source of every
 module that holds a kernel: an edit to any kernel gives a fresh cache (the next run compiles
 what it calls, about two minutes for everything), an edit anywhere else keeps it, and an

@@ -1,4 +1,4 @@
-"""The main algorithm over the whole flight (issue 3, spec sections 4, 5, 8): simulate the
+"""The main algorithm over the whole flight (docs/flight.md; docs/model.md §4–§7; §8, §9; §11): simulate the
 GNSS receiver and the radar altimeter on the truth, run the 100 Hz deeply coupled filter on
 the measured IMU, and keep its state and covariance at every session start.
 
@@ -110,7 +110,7 @@ def handovers(main: MainRun, lever_imu_b) -> list:
 
 def handover_accuracy(main: MainRun, truth=None) -> dict:
     """Velocity and attitude errors of the main filter at the session starts (the paper
-    needs velocity <= 0.0016 m/s at t0, spec 6): RMS and max over sessions, per normal axis.
+    needs velocity <= 0.0016 m/s at t0, docs/model.md §11): RMS and max over sessions, per normal axis.
     ``truth``: the whole truth or None (``main.truth_samples``; the same values)."""
     r = main.filter
     truth = main.truth_samples if truth is None else truth

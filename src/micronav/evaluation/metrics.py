@@ -1,4 +1,4 @@
-"""Session metrics against the SAR requirements (spec section 1); defined in docs/metrics.md.
+"""Session metrics against the SAR requirements (docs/model.md §1, R1–R5); defined in docs/metrics.md.
 
 All errors are *estimated minus true*, in the axes of the estimated session frame KSK
 (the frame the output is given in; the truth is rotated into it exactly).
@@ -15,7 +15,7 @@ from micronav.core.rotations import small_angle_error
 from micronav.core.units import DEG
 from micronav.evaluation import _metrics_kernels as _mk
 
-#: The requirements of spec section 1: (name, limit, unit of the limit, SI factor).
+#: The requirements of docs/model.md §1 (R1–R5): (name, limit, unit of the limit, SI factor).
 REQUIREMENTS = (
     ("apc_position", 0.016, "m"),
     ("apc_position_los", 0.016, "m"),

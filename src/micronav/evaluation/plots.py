@@ -1,6 +1,6 @@
 """Plots in the manner of the paper's Fig. 5 and Fig. 6 (matplotlib, files only).
 
-Drawn at the speed of the data (issue 14): a figure holds what a reader can see, not every
+Drawn at the speed of the data (docs/performance.md): a figure holds what a reader can see, not every
 sample. A bundle of sessions is one :class:`~matplotlib.collections.LineCollection` of the
 sessions min-max decimated to the figure's pixel columns (:func:`minmax_decimate`: every
 bin keeps its extreme samples, so no peak is lost), with the percentiles and the

@@ -1,6 +1,6 @@
 """The records of RINEX files shared by the RINEX 2 and RINEX 3 readers: GPS time helpers, the
 broadcast ephemeris table, the observation containers and the observation-header reader
-(:mod:`micronav.gnss.rinex` is the public face; issue 9: one home for what both readers use,
+(:mod:`micronav.gnss.rinex` is the public face; docs/architecture.md: one home for what both readers use,
 so that neither imports the other).
 """
 

@@ -1,5 +1,5 @@
-"""Recorded IMU logs in, :class:`~micronav.core.types.ImuSamples` out (issue 13, item 2;
-docs/io.md is the user's page).
+"""Recorded IMU logs in, :class:`~micronav.core.types.ImuSamples` out
+(docs/io.md is the user's page).
 
 Two formats:
 
