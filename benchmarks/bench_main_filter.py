@@ -1,4 +1,4 @@
-"""Throughput of the main filter (spec section 5) over a simulated flight: median over repeats
+"""Throughput of the main filter (docs/model.md §8, §9) over a simulated flight: median over repeats
 of the wall and CPU time of ``run_main_filter``, flight seconds per wall second, satellites.
 
 Run (about 1 min for the default 1 h flight; the simulation is not timed)::

@@ -1,4 +1,4 @@
-"""Radar altimeter and terrain (spec section 4): error model, terrain, reproducibility."""
+"""Radar altimeter and terrain (docs/model.md §6, (M-29)): error model, terrain, reproducibility."""
 
 import math
 

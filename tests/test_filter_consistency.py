@@ -1,5 +1,5 @@
-"""Consistency of the main filter with its per-channel range-bias states and FDE (issue 5,
-item 4; spec section 5): Monte Carlo NEES and NIS within their chi-square bounds in clear
+"""Consistency of the main filter with its per-channel range-bias states and FDE (docs/robustness.md;
+docs/model.md §8, §9): Monte Carlo NEES and NIS within their chi-square bounds in clear
 sky and through a synthetic jamming episode, the covariance symmetric and positive definite
 over a 10 h flight, and bit-identical results for the same input.
 

@@ -1,4 +1,4 @@
-"""GNSS receiver truth simulation (spec sections 4, 8 item 6): closed forms, exact geometry,
+"""GNSS receiver truth simulation (docs/model.md §5; §11 item 6): closed forms, exact geometry,
 oscillator statistics, slips, reproducibility. Fixed seeds; tolerances in physical units."""
 
 import math

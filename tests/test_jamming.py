@@ -1,4 +1,4 @@
-"""Jamming, effective C/N0 and the receiver's tracking modes (spec section 4)."""
+"""Jamming, effective C/N0 and the receiver's tracking modes (docs/model.md §5.5, (M-28))."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The main algorithm (spec section 5): the tightly coupled IMU/GNSS/altimeter EKF.
+"""The main algorithm (docs/model.md §8, §9): the tightly coupled IMU/GNSS/altimeter EKF.
 
 Tiers: Jacobians of the measurement models against central finite differences of h(x);
 mechanisation plus correction on exact truth (ideal IMU, noise-free pseudoranges); Monte
