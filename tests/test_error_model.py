@@ -1,5 +1,5 @@
-"""Tier 4: the linearised error model (eq. 6-8) against the nonlinear strapdown (eq. 2-5),
-and the correction (eq. 9-10) against closed-form least squares."""
+"""Tier 4: the linearised error model (eq. 6-8, docs/model.md (M-45), (M-46)) against the nonlinear strapdown
+(eq. 2-5, (M-41)–(M-44)), and the correction (eq. 9-10, (M-49), (M-31)) against closed-form least squares."""
 
 import numpy as np
 import pytest

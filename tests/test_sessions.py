@@ -1,4 +1,4 @@
-"""Mapping sessions: placement on the legs, scene geometry, LOS and eq. (1)."""
+"""Mapping sessions: placement on the legs, scene geometry, LOS and eq. (1), docs/model.md (M-30)."""
 
 import numpy as np
 import pytest

@@ -140,7 +140,7 @@ def altimeter_row(model, nav, height_m, sigma_m):
 
 def radar_los_row(model, ctx):
     """``(y, H, R)`` of a :class:`~micronav.estimation.measurements.radar_los.RadarLosVelocity`
-    (eq. 1, 10)."""
+    (eq. 1, 10; docs/model.md (M-30), (M-31))."""
     L = model.layout
     u_f = ctx.C_f_b @ model.obs.los_b
     H = np.zeros(L.n)

@@ -106,7 +106,7 @@ def gravity_e(pos_e):
     """Normal gravity vector (gravitation + centrifugal) in ECEF at ``pos_e`` (..., 3), m/s^2.
 
     Gradient of the WGS-84 normal potential truncated at J4 plus the centrifugal
-    acceleration Omega^2 (x, y, 0). This is the g* of eq. (2); at the ellipsoid surface its
+    acceleration Omega^2 (x, y, 0). This is the g* of eq. (2), docs/model.md (M-5); at the ellipsoid surface its
     magnitude matches Somigliana's formula to ~1e-6 m/s^2 and its direction is the
     ellipsoid normal to ~1e-7 rad.
     """

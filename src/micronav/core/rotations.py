@@ -31,7 +31,7 @@ def _rotation():
 
 
 def skew(v):
-    """Skew-symmetric matrix [v x] (eq. 5), shape (..., 3, 3): skew(a) @ b == cross(a, b)."""
+    """Skew-symmetric matrix [v x] (eq. 5, docs/model.md (M-43)), shape (..., 3, 3): skew(a) @ b == cross(a, b)."""
     v = np.asarray(v, dtype=float)
     z = np.zeros_like(v[..., 0])
     return np.stack(
@@ -175,7 +175,7 @@ def quat_multiply(p, q):
 def small_angle_error(C_est_a_b, C_true_a_b):
     """Attitude error phi (in frame a) with C_est = (I - [phi x]) C_true, exactly via the log.
 
-    This is the error convention of the 15-state model (eq. 6-8).
+    This is the error convention of the 15-state model (eq. 6-8, (M-45), (M-46)).
     """
     C_true_a_b = np.asarray(C_true_a_b, dtype=float)
     C_est_a_b = np.asarray(C_est_a_b, dtype=float)

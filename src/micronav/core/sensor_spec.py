@@ -494,7 +494,7 @@ def gauss_markov_discrete(sigma, tau, dt):
 class ImuNoiseModel:
     """Continuous-time noise densities and Gauss-Markov parameters of an IMU, SI.
 
-    For the estimators' process-noise models (eq. 7: ``xi`` = gyro and accelerometer noise).
+    For the estimators' process-noise models (eq. 7, docs/model.md (M-46): ``xi`` = gyro and accelerometer noise).
     ``*_white_psd`` are the (two-sided) spectral densities of the white noise on the rate /
     specific force: ``arw^2`` in rad^2/s, ``vrw^2`` in m^2/s^3. The bias-instability states obey
     ``dx/dt = -x / tau + w`` with ``E[w w] = gm_psd delta``, ``gm_psd = 2 sigma^2 / tau``.

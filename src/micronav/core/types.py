@@ -112,7 +112,7 @@ class GnssObservations:
 
 @dataclass(frozen=True)
 class RadarLosObservation:
-    """The radar's line-of-sight velocity at time ``t`` (eq. 1).
+    """The radar's line-of-sight velocity at time ``t`` (eq. 1, docs/model.md (M-30)).
 
     ``los_b`` (3,) unit vector from the APC towards the centre of the mapped area in body
     axes (the radar knows its beam pointing: the paper's angles alpha_k, delta_k);

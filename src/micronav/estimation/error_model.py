@@ -1,4 +1,4 @@
-"""The linearised error model of the strapdown INS in an Earth-fixed frame (eq. 6-8).
+"""The linearised error model of the strapdown INS in an Earth-fixed frame (eq. 6-8, docs/model.md §10.3, (M-45), (M-46)).
 
 Errors are *estimated minus true*: ``d pos = pos_hat - pos``, ``d vel = vel_hat - vel``; the
 attitude error ``phi`` (the paper's alpha, beta, gamma, in the navigation frame f) is defined
@@ -11,7 +11,7 @@ axes. Variations of (2)-(4):
     d phi / dt  = -[U x] phi - C_f_b bg - C_f_b w_g
     d ba/dt = 0, d bg/dt = 0 (+ optional random walk)
 
-(eq. 7: d(dX)/dt = F dX + G xi, xi = (w_g, w_a)). Gamma = d g*/d pos is the gravity
+(eq. 7, (M-46): d(dX)/dt = F dX + G xi, xi = (w_g, w_a)). Gamma = d g*/d pos is the gravity
 gradient. Scale-factor errors are left out as in the paper (near-zero rates and
 accelerations during mapping); the truth side keeps them, a documented model mismatch.
 """
@@ -34,7 +34,7 @@ NL = NOISE6
 
 
 def system_matrices(fsf_f, C_f_b, omega_ie_f, gravity_gradient_f):
-    """F (15x15) and G (15x6) of eq. (7)-(8) at one instant (pure function)."""
+    """F (15x15) and G (15x6) of eq. (7)-(8), (M-46), at one instant (pure function)."""
     F = np.zeros((L.n, L.n))
     G = np.zeros((L.n, NL.n))
     I3 = np.eye(3)
@@ -69,7 +69,7 @@ def discretize(F, G, Qc, dt, order: int = 10):
     summed as a Taylor series to ``order``.
 
     The Van Loan matrix [[-F, G Qc G^T], [0, F^T]] dt is nilpotent except for the Earth-rate
-    and gravity-gradient loops (the chain of eq. 8 is position <- velocity <- attitude <- gyro
+    and gravity-gradient loops (the chain of eq. 8, (M-46), is position <- velocity <- attitude <- gyro
     bias), so the series is exact for the chain and truncates only those loops, at
     (Omega dt)^11: no Pade scaling and squaring is needed. Matches :func:`van_loan` (tested)
     at a fraction of the cost.
@@ -114,7 +114,7 @@ def noise_density(vrw, arw):
 
 def propagate(frame: EarthFixedFrame, nav: NavSolution, Qc, step: int = 20,
               bias_rw=None) -> ErrorPropagation:
-    """Phi(t_k, t0) and Qd(t_k) along ``nav`` on the nodes every ``step`` increments (eq. 7-8).
+    """Phi(t_k, t0) and Qd(t_k) along ``nav`` on the nodes every ``step`` increments (eq. 7-8; (M-48)).
 
     F and G are evaluated at the middle of each node interval with the mean specific force
     over it; ``bias_rw`` (accel, gyro) optional random-walk densities of the bias states

@@ -30,7 +30,7 @@ class Handover:
     ``lat``, ``lon`` (rad), ``h`` (m): IMU point B; ``vel_n`` (3,) its Earth-relative
     velocity in the normal frame at B; ``C_n_b`` attitude; ``accel_bias_b`` (m/s^2) and
     ``gyro_bias_b`` (rad/s) the sensor-error estimates micronavigation compensates;
-    ``P`` (15, 15) covariance of the 15-state error (eq. 6) at t0, in KSK axes.
+    ``P`` (15, 15) covariance of the 15-state error (eq. 6, docs/model.md (M-45)) at t0, in KSK axes.
     """
 
     t0: float
@@ -135,7 +135,7 @@ def _interp_nodes(t_nodes, values, t):
 def run_session(handover: Handover, imu: ImuSamples, lever_imu_b, lever_apc_b, lever_apc_rate_b,
                 config: MicronavConfig, radar: list[RadarLosObservation] | None = None,
                 prev_increments=None) -> SessionSolution:
-    """Micronavigation over one session (eq. 2-5), then the correction (eq. 6-10).
+    """Micronavigation over one session (eq. 2-5, (M-41)–(M-44)), then the correction (eq. 6-10, (M-45)–(M-50)).
 
     ``imu`` raw increments over [t0, T]; ``lever_apc_b`` (N+1, 3) or (3,) the APC lever a
     from O, ``lever_apc_rate_b`` its rate; ``radar`` the line-of-sight observations to use

@@ -42,10 +42,10 @@ class StateLayout:
         return [f"{name}[{i}]" for name, size in self.blocks for i in range(size)]
 
 
-#: The paper's 15-state error vector (eq. 6): position, velocity, attitude (small angles
+#: The paper's 15-state error vector (eq. 6, docs/model.md (M-45)): position, velocity, attitude (small angles
 #: alpha, beta, gamma in the navigation frame), accelerometer systematic errors (body),
 #: gyro systematic errors (body).
 MICRONAV15 = StateLayout((("pos", 3), ("vel", 3), ("att", 3), ("ba", 3), ("bg", 3)))
 
-#: The paper's noise vector xi of eq. (7): gyro noise then accelerometer noise (body).
+#: The paper's noise vector xi of eq. (7), (M-46): gyro noise then accelerometer noise (body).
 NOISE6 = StateLayout((("wg", 3), ("wa", 3)))

@@ -1,4 +1,4 @@
-"""Strapdown inertial navigation in an Earth-fixed frame (eq. 2-5).
+"""Strapdown inertial navigation in an Earth-fixed frame (eq. 2-5, docs/model.md §10.2, (M-41)–(M-43)).
 
 One mechanisation serves both algorithms: the frame ``f`` is any frame fixed to the Earth,
 given by its origin (ECEF, m) and the constant DCM ``C_f_e``. With ``C_f_e = I`` and a zero
@@ -8,7 +8,7 @@ the paper's equations read
 
     (2)  dR/dt = V,   dV/dt = N*_f + g*(R) - 2 U x V
     (3)  N*_f = M^T N_b
-    (4)  dM/dt = -[Y x] M,  Y = omega - U_b          (M = C_b_f, eq. 5 for [Y x])
+    (4)  dM/dt = -[Y x] M,  Y = omega - U_b          (M = C_b_f, eq. 5 for [Y x]; (M-41)–(M-43))
 
 with g* the normal gravity (gravitation plus centrifugal) at the current position, so the
 centripetal term of the rotating frame is inside g*.
@@ -67,7 +67,7 @@ class EarthFixedFrame:
         return np.asarray(vec_e) @ self.C_f_e.T
 
     def gravity_f(self, pos_f):
-        """g* of eq. (2) at ``pos_f``, in f."""
+        """g* of eq. (2), (M-41) with (M-5), at ``pos_f``, in f."""
         return self.vec_from_e(earth.gravity_e(self.to_e(pos_f)))
 
 
@@ -84,7 +84,7 @@ class NavState:
 class NavSolution:
     """Strapdown output at the increment boundaries ``t`` (N+1,): ``pos_f`` (N+1, 3),
     ``vel_f`` (N+1, 3), ``C_f_b`` (N+1, 3, 3), and the mean specific force in f over each
-    increment ``fsf_f`` (N, 3) (needed by the error model, eq. 8)."""
+    increment ``fsf_f`` (N, 3) (needed by the error model, eq. 8, (M-46))."""
 
     t: np.ndarray
     pos_f: np.ndarray
@@ -199,7 +199,7 @@ def _strapdown_kernel(pos0, vel0, C0, dtheta, dvel, t, origin_e, C_f_e, dth_prev
 
 def integrate(frame: EarthFixedFrame, state0: NavState, imu: ImuSamples,
               prev_increments=None) -> NavSolution:
-    """Integrate eq. (2)-(4) over the increments of ``imu`` from ``state0`` at ``imu.t[0]``.
+    """Integrate eq. (2)-(4), (M-41)–(M-44), over the increments of ``imu`` from ``state0`` at ``imu.t[0]``.
 
     ``prev_increments``: (dtheta_b, dvel_b) of the increment before the first one, for the
     coning and sculling terms of the first step (zeros when not given).

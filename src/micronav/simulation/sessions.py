@@ -426,7 +426,7 @@ def los_b(traj_at_k, apc_pos_e, scene_e) -> np.ndarray:
     """Unit line of sight from the APC to the scene centre, in body axes.
 
     ``u_b = C_b_e (scene_e - apc_pos_e) / |scene_e - apc_pos_e|`` (the direction of eq. (1)
-    and of the H row of eq. (10)).
+    and of the H row of eq. (10); docs/model.md (M-12), (M-30), (M-31)).
 
     Parameters
     ----------
@@ -446,7 +446,7 @@ def los_b(traj_at_k, apc_pos_e, scene_e) -> np.ndarray:
 
 
 def los_angles(u_b) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's angles (alpha_k, delta_k) of eq. (1) from a body unit vector.
+    """The paper's angles (alpha_k, delta_k) of eq. (1), (M-30), from a body unit vector.
 
     Eq. (1) writes the line of sight in body axes as
     ``u_b = (cos alpha cos delta, sin alpha cos delta, sin delta)``, so
@@ -461,7 +461,7 @@ def los_angles(u_b) -> tuple[np.ndarray, np.ndarray]:
 
 
 def los_from_angles(alpha, delta) -> np.ndarray:
-    """Body unit vector ``(cos a cos d, sin a cos d, sin d)`` of eq. (1)."""
+    """Body unit vector ``(cos a cos d, sin a cos d, sin d)`` of eq. (1), (M-30)."""
     alpha = np.asarray(alpha, dtype=float)
     delta = np.asarray(delta, dtype=float)
     return np.stack(
@@ -470,7 +470,7 @@ def los_from_angles(alpha, delta) -> np.ndarray:
 
 
 def los_velocity(vel_b, alpha, delta) -> np.ndarray:
-    """Noise-free radar velocity of eq. (1):
+    """Noise-free radar velocity of eq. (1), (M-30):
     ``V_RLS = V_x cos(alpha) cos(delta) + V_y sin(alpha) cos(delta) + V_z sin(delta)``.
 
     ``vel_b`` (..., 3) is the APC velocity relative to the Earth in body axes, m/s; positive

@@ -43,8 +43,8 @@ Ideal IMU (strapdown, at B, axes of b)::
     f_b        = C_b_n f_n
 
 with ``omega_nb_b`` from the Euler rates (:func:`micronav.core.rotations.euler_rates_to_omega_nb_b`),
-``g_n`` the J4 normal gravity (gravitation + centrifugal: the g* of eq. (2)). This is the
-local-level form of eq. (2)-(4). The IMU outputs increments, the integrals of ``omega_ib_b``
+``g_n`` the J4 normal gravity (gravitation + centrifugal: the g* of eq. (2), docs/model.md (M-5)). This is the
+local-level form of eq. (2)-(4) ((M-10), from (M-41)–(M-43)). The IMU outputs increments, the integrals of ``omega_ib_b``
 and ``f_b`` over each interval ``[t[k], t[k+1]]``, computed by 4-node Gauss-Lobatto
 quadrature of the analytic functions (exact for degree 5, like 3-node Gauss-Legendre; its end
 nodes are the samples, so it costs two extra evaluations per interval instead of four); an

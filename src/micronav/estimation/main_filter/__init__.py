@@ -1,7 +1,7 @@
 """The main algorithm: a tightly coupled IMU/GNSS/altimeter error-state EKF (docs/model.md §8, §9; the paper's Fig. 2).
 
 One "integral" extended Kalman filter at 100 Hz mechanises the IMU point B in ECEF with the
-strapdown of eq. (2)-(4) (:func:`micronav.estimation.strapdown.integrate`, the frame
+strapdown of eq. (2)-(4), docs/model.md (M-41)–(M-44) (:func:`micronav.estimation.strapdown.integrate`, the frame
 ``EarthFixedFrame.ecef()``), driven by the bias-compensated IMU increments (``imu_per_step``
 increments per filter step: two at 200 Hz), and corrects it at every GNSS epoch by m + 1
 sequential scalar updates: the m pseudoranges and pseudorange rates of all visible

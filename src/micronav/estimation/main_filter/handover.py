@@ -13,7 +13,7 @@ from micronav.estimation.state_layout import MICRONAV15
 
 
 def handover_covariance_ksk(P, C_ksk_e) -> np.ndarray:
-    """The main filter's covariance as the 15-state micronavigation covariance (eq. 6,
+    """The main filter's covariance as the 15-state micronavigation covariance (eq. 6, docs/model.md (M-45), (M-39);
     :data:`~micronav.estimation.state_layout.MICRONAV15`) in the KSK axes.
 
     ``P`` (n, n) in :data:`LAYOUT` (or its leading (15, 15) block); ``C_ksk_e`` the ECEF ->

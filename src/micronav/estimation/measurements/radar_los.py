@@ -1,4 +1,4 @@
-"""The radar's line-of-sight velocity as a measurement of the 15-state error (eq. 1, 10)."""
+"""The radar's line-of-sight velocity as a measurement of the 15-state error (eq. 1, 10; docs/model.md §7, (M-30), (M-31))."""
 
 from __future__ import annotations
 
@@ -28,12 +28,12 @@ class RadarLosContext:
 
 @dataclass(frozen=True)
 class RadarLosVelocity:
-    """Measurement model of eq. (1): V_RLS = u_b . V_A,b with V_A the APC velocity.
+    """Measurement model of eq. (1), (M-30): V_RLS = u_b . V_A,b with V_A the APC velocity.
 
     ``attitude_coupling``: the radar measures in its own (body) axes, so an attitude error
     phi rotates the estimated velocity before the projection: h(x_hat) - h(x) =
     u_f . dV + (V_f x u_f) . phi (V_f the IMU point's velocity). With ``False`` the model keeps only the velocity slots,
-    as the paper's H of eq. (10) does.
+    as the paper's H of eq. (10) does ((M-31) and §13).
     """
 
     obs: RadarLosObservation
@@ -63,7 +63,7 @@ class RadarLosVelocity:
 @njit(cache=True)
 def row_kernel(vel_f, C_f_b, omega_eb_b, lever_b, lever_rate_b, los_b, v_los_mps, sigma_mps, attitude_coupling, cols,
                h_row):
-    """The row of one line-of-sight velocity (eq. 1, 10; :class:`RadarLosVelocity`): writes
+    """The row of one line-of-sight velocity (eq. 1, 10, (M-30), (M-31); :class:`RadarLosVelocity`): writes
     the non-zero entries of ``h_row`` (the rest must be zero) and returns ``(y, R)``.
     ``cols`` of :func:`~.base.kernel_columns`."""
     C, v, w, lv, ld, u = C_f_b, vel_f, omega_eb_b, lever_b, lever_rate_b, los_b
