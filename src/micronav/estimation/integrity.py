@@ -1,4 +1,4 @@
-"""Integrity of the main filter (spec section 5; issue 5): fault detection and exclusion
+"""Integrity of the main filter (docs/model.md §8, §9; docs/robustness.md): fault detection and exclusion
 (FDE) for the GNSS pseudoranges, sanitising of the IMU stream and of the receiver's time
 tags, and the record of what the filter did (:class:`FilterEvents`).
 
@@ -347,8 +347,8 @@ class SanitizedImu:
 
 
 def sanitize_imu(imu: ImuSamples, nominal_dt: float | None = None, tol: float = 0.25) -> SanitizedImu:
-    """A regular, finite IMU stream from a possibly faulty one (issue 5, item 3; the
-    increments drive the mechanisation of spec eq. 2-4).
+    """A regular, finite IMU stream from a possibly faulty one (docs/robustness.md; the
+    increments drive the mechanisation of docs/model.md (M-41)–(M-43)).
 
     Parameters
     ----------
@@ -480,7 +480,7 @@ def sanitize_imu(imu: ImuSamples, nominal_dt: float | None = None, tol: float = 
 
 # ---------------------------------------------------------------------------------- GNSS time tags
 def gnss_epoch_order(t) -> tuple[np.ndarray, list]:
-    """Indices of the receiver epochs to process, in order, and the events (issue 5, item 3).
+    """Indices of the receiver epochs to process, in order, and the events (docs/robustness.md).
 
     Parameters
     ----------
