@@ -38,7 +38,8 @@ def test_help_parser_imports_nothing_numeric():
 
 
 @pytest.mark.parametrize("module", ["micronav.io.results", "micronav.evaluation.plots", "micronav.core.rotations",
-                                    "micronav.simulation.imu", "micronav.simulation.gnss_errors"])
+                                    "micronav.simulation.imu", "micronav.simulation.gnss_errors",
+                                    "micronav.estimation.main_filter", "micronav.main_run"])
 def test_output_and_simulation_modules_import_light(module):
     assert _loaded_after(f"import {module}") == []
 

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
-from scipy.stats import chi2
+from scipy.special import chdtri  # chi2.isf without scipy.stats' ~0.5 s import
 
 from micronav.core.types import ImuSamples
 
@@ -190,7 +190,7 @@ def chi2_threshold(pfa: float, dof: int) -> float:
     key = (pfa, dof)
     v = _CHI2_CACHE.get(key)
     if v is None:
-        v = _CHI2_CACHE[key] = float(chi2.isf(pfa, dof))
+        v = _CHI2_CACHE[key] = float(chdtri(dof, pfa))
     return v
 
 
