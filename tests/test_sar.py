@@ -250,6 +250,35 @@ def test_scene_wide_pga_cannot_fix_an_error_that_varies_across_the_scene():
         assert alone["irw_azimuth_m"] == pytest.approx(th, rel=0.02)
 
 
+def test_pga_needs_a_strong_scatterer():
+    """Thermal noise on the echo samples (fixed-seed complex Gaussian): with the focused
+    peak 42 dB over the image's noise RMS, PGA's estimate of an edge-pi quadratic error is
+    within 0.1 rad RMS (measured 0.04); at 17 dB it is off by more than 0.5 rad RMS
+    (measured 1.1-2.0): the autofocus that needs no navigation needs a bright point."""
+    import dataclasses
+
+    radar, *_, tp, ap, av, patch, echo = _pass(2.0)
+    tau = tp - tp.mean()
+    b = np.pi / (4 * np.pi / radar.wavelength) / tau.max() ** 2
+    est = ap + (b * tau**2)[:, None] * (-patch.rg_e)
+    half = patch.n_az // radar.pixels_per_cell // 2
+    k = np.arange(patch.n_az // 2 - half + 2, patch.n_az // 2 + half - 1)
+    u = (k - patch.n_az // 2) / (2 * half)
+    A = np.c_[np.ones_like(u), u]
+    rng = np.random.default_rng(7)
+
+    def residual(snr_db):
+        sig = np.sqrt(tp.size / 2) * 10 ** (-snr_db / 20)  # per quadrature, before the N-pulse gain
+        noisy = dataclasses.replace(echo, re=(echo.re + rng.normal(0, sig, echo.re.shape)).astype(np.float32),
+                                    im=(echo.im + rng.normal(0, sig, echo.im.shape)).astype(np.float32))
+        d = pga.pga(_image(radar, noisy, est, patch)).phase[k] - np.pi * (2 * u) ** 2
+        d -= A @ np.linalg.lstsq(A, d, rcond=None)[0]  # a linear phase is not PGA's to find
+        return float(np.sqrt(np.mean(d**2)))
+
+    assert max(residual(40.0) for _ in range(2)) < 0.1
+    assert min(residual(15.0) for _ in range(2)) > 0.5
+
+
 def test_prf_below_the_doppler_bandwidth_and_too_long_aperture_are_refused():
     radar, t, pos, vel, *_ = _pass(1.0, prf_hz=300.0)
     with pytest.raises(ValueError, match=r"^sar.prf_hz = 300: not above the Doppler bandwidth 2 v / D = 400 Hz"):
