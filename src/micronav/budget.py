@@ -1,9 +1,9 @@
-"""The error budget of a hard world (issue 10, docs/world.md): ``micronav budget SCENARIO``.
+"""The error budget of a hard world (docs/world.md): ``micronav budget SCENARIO``.
 
 The scenario is run as it is (the ``all`` row), then once with each of its ``[world]``
 error sources removed in turn (its switch off, every other value unchanged), and once with
 every source removed (``kind``: the kind world). A row holds the requirement values of
-spec 1 (the worst over sessions, axes and time, as in summary.json) and their RMS over
+docs/model.md §1 (the worst over sessions, axes and time, as in summary.json) and their RMS over
 sessions. Each run is :func:`micronav.pipeline.execute`'s run 0, so ``all`` is the
 scenario's own run (``micronav run`` gives the same numbers).
 """

@@ -1,5 +1,5 @@
 """The scenario pipeline: truth -> sensors -> micronavigation + radar correction per session
--> metrics, plots and files (issue 2). Sits on top of both the simulation and the
+-> metrics, plots and files (docs/architecture.md). Sits on top of both the simulation and the
 estimation sides; they never import each other.
 """
 

@@ -31,7 +31,7 @@ class _Section(BaseModel):
 
 
 class FlightConfig(_Section):
-    """The mapping flight (spec 8): straight legs joined by turns."""
+    """The mapping flight (docs/model.md §3.4, §11 item 2): straight legs joined by turns."""
 
     lat_deg: float = Field(55.75, ge=-85.0, le=85.0)
     lon_deg: float = Field(37.6, ge=-180.0, le=360.0)
@@ -45,7 +45,7 @@ class FlightConfig(_Section):
 
 
 class SessionsConfig(_Section):
-    """Mapping sessions on the legs (spec 1, 3): side-looking geometry."""
+    """Mapping sessions on the legs (docs/model.md §1, §3.3, §2.4): side-looking geometry."""
 
     duration_s: float = Field(11.0, gt=0.5, le=120.0)
     depression_deg: float = Field(30.0, gt=0.0, lt=90.0)
@@ -56,7 +56,7 @@ class SessionsConfig(_Section):
 
 
 class GeometryConfig(_Section):
-    """Lever arms from the centre of mass O in body axes (forward, up, starboard), m (spec 3)."""
+    """Lever arms from the centre of mass O in body axes (forward, up, starboard), m (docs/model.md §2.4, (M-6), (M-7))."""
 
     apc_lever_m: tuple[float, float, float] = (3.0, -0.8, 0.4)
     imu_lever_m: tuple[float, float, float] = (1.0, 0.0, 0.0)
@@ -65,7 +65,7 @@ class GeometryConfig(_Section):
 
 
 class ImuConfig(_Section):
-    """Strapdown IMU: a named preset plus overrides in engineering units (spec 4, 8.4)."""
+    """Strapdown IMU: a named preset plus overrides in engineering units (docs/model.md §4, (M-13)-(M-15); §11 item 4)."""
 
     preset: Literal["paper", "navigation", "tactical", "ideal"] = "paper"
     rate_hz: float = Field(200.0, ge=50.0, le=2000.0)
@@ -74,7 +74,7 @@ class ImuConfig(_Section):
 
 
 class GnssConfig(_Section):
-    """The GNSS receiver (spec 4): GPS L1 (optionally L2) code, carrier and Doppler."""
+    """The GNSS receiver (docs/model.md §5): GPS L1 (optionally L2) code, carrier and Doppler."""
 
     rate_hz: float = Field(10.0, ge=1.0, le=20.0)
     mask_deg: float = Field(10.0, ge=0.0, lt=90.0)
@@ -87,7 +87,7 @@ class GnssConfig(_Section):
 
 
 class JammerSettings(_Section):
-    """A jammer as a J/S profile over time (spec 4) and the anti-jam antenna's nulling."""
+    """A jammer as a J/S profile over time (docs/model.md §5.5, (M-28)) and the anti-jam antenna's nulling."""
 
     enabled: bool = False
     profile_t_s: list[float] = Field(default_factory=lambda: [0.0, 600.0, 900.0, 1200.0, 1500.0])
@@ -105,7 +105,7 @@ class JammerSettings(_Section):
 
 
 class AltimeterSettings(_Section):
-    """The radar altimeter (spec 4) over flat terrain at ``terrain_height_m``."""
+    """The radar altimeter (docs/model.md §6, (M-29)) over flat terrain at ``terrain_height_m``."""
 
     enabled: bool = True
     rate_hz: float = Field(20.0, gt=0.0, le=200.0)
@@ -117,8 +117,8 @@ class AltimeterSettings(_Section):
 
 
 class MainFilterSettings(_Section):
-    """The main algorithm (spec 5, 8): initial errors from an external system at GNSS
-    accuracy (spec 8.1) and the initial alignment (spec 8.5); measurement noise floors."""
+    """The main algorithm (docs/model.md §8, §9, §11): initial errors from an external system at GNSS
+    accuracy (docs/model.md §11 item 1) and the initial alignment (§11 item 5); measurement noise floors."""
 
     initial_position_sigma_m: float = Field(3.0, ge=0.0, le=1000.0)
     initial_velocity_sigma_mps: float = Field(0.1, ge=0.0, le=10.0)
@@ -129,7 +129,7 @@ class MainFilterSettings(_Section):
 
 
 class HandoverConfig(_Section):
-    """Errors of the state the main algorithm hands micronavigation at t0 (spec 6, 8).
+    """Errors of the state the main algorithm hands micronavigation at t0 (docs/model.md §10.6, §9.6, §11).
 
     Drawn per session from N(0, sigma^2) per axis (``mode = 'random'``) or set to +sigma on
     every axis (``'fixed'``). The sensor-error estimates are the IMU's true total error at t0
@@ -153,7 +153,7 @@ class HandoverConfig(_Section):
 
 
 class RadarConfig(_Section):
-    """The radar's line-of-sight velocity at the session end (eq. 1)."""
+    """The radar's line-of-sight velocity at the session end (the paper's eq. 1, docs/model.md (M-30))."""
 
     enabled: bool = True
     sigma_mps: float = Field(0.001, gt=0.0, le=1.0)
@@ -161,14 +161,14 @@ class RadarConfig(_Section):
 
 
 class CorrectionConfig(_Section):
-    """Least-squares correction (spec 7): procedure 1's inflation of the a-priori sigmas."""
+    """Least-squares correction (docs/model.md §10.5, (M-49), (M-50)): procedure 1's inflation of the a-priori sigmas."""
 
     inflation: float = Field(1.0, ge=1.0, le=1e6)
     node_step: int = Field(20, ge=1, le=1000)
 
 
 class SarConfig(_Section):
-    """The SAR radar of ``micronav sar`` (docs/sar.md): X band (spec 1), a spotlight beam
+    """The SAR radar of ``micronav sar`` (docs/sar.md): X band (docs/model.md §1), a spotlight beam
     held on the scene for the whole aperture, range-compressed pulses. Defaults: the
     paper's X-band radar (wavelength 3.2 cm), 300 MHz chirp, a 1 m antenna (Doppler
     bandwidth 2 v / D = 400 Hz at 200 m/s) and a PRF of 500 Hz above it."""
@@ -186,7 +186,7 @@ class SarConfig(_Section):
 
 
 class WorldConfig(_Section):
-    """The hard world (issue 10, docs/world.md): one switch per error source of the truth
+    """The hard world (docs/world.md): one switch per error source of the truth
     side, each with its parameters (unit in every name), every switch off by default (the
     kind world, bit for bit). Only :mod:`micronav.world` and :mod:`micronav.simulation` read
     this section; the estimators keep reading the datasheets (``[imu]``, ``[radar]``)."""

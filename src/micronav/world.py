@@ -1,7 +1,7 @@
 """The simulated world of one run: the truth and every sensor, drawn from the scenario.
 
-This is the one place where a scenario becomes a flight and its measurements (issue 9, item
-5): :mod:`micronav.pipeline`, :mod:`micronav.main_run`, the campaigns and the scripts all call
+This is the one place where a scenario becomes a flight and its measurements (docs/architecture.md,
+"Data flow"): :mod:`micronav.pipeline`, :mod:`micronav.main_run`, the campaigns and the scripts all call
 it. It sits above both pillars: it reads the scenario, calls the truth side
 (:mod:`micronav.simulation`) and hands the estimators only what a real installation records.
 
@@ -173,7 +173,7 @@ def radar_noise_mps(scn: scn_mod.Scenario, run: int, t: float) -> float:
 
 def radar_observation(scn: scn_mod.Scenario, run: int, truth, antenna: sess_sim.AntennaMotion, session,
                       apc_pos_e, apc_vel_e, C_e_b):
-    """The radar's line-of-sight velocity of ``session`` at its end T (eq. 1), Monte Carlo run
+    """The radar's line-of-sight velocity of ``session`` at its end T (the paper's eq. 1, docs/model.md (M-30)), Monte Carlo run
     ``run``; ``apc_pos_e``, ``apc_vel_e``, ``C_e_b`` the truth at T. With every radar switch
     of ``[world]`` off: the kind radar (instantaneous, exact LOS, white noise of
     ``radar.sigma_mps``), bit for bit; otherwise the hard world's (docs/world.md)."""

@@ -1,4 +1,4 @@
-"""The APC error seen as SAR images (issue 12, docs/sar.md): point targets of a mapping
+"""The APC error seen as SAR images (docs/sar.md): point targets of a mapping
 session simulated as range-compressed echoes from the TRUE APC trajectory, focused by
 time-domain back-projection with the true, the ESTIMATED and the autofocused (PGA)
 trajectory, and analysed as SAR engineers do (IRW, PSLR, ISLR, shift, phase).

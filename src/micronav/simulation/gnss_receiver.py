@@ -280,7 +280,7 @@ class GnssReceiverConfig:
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 20.0:
-            raise ValueError(f"gnss.rate_hz must be within 1-20 Hz (spec section 4), got {self.rate_hz!r}")
+            raise ValueError(f"gnss.rate_hz must be within 1-20 Hz (docs/model.md §5), got {self.rate_hz!r}")
         if not 0.0 <= self.elevation_mask_rad < 0.5 * math.pi:
             raise ValueError(f"gnss.elevation_mask_rad must be in [0, pi/2), got {self.elevation_mask_rad!r}")
         if int(self.n_channels) != self.n_channels or self.n_channels < 1:

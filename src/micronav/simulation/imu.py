@@ -1,8 +1,7 @@
 """Truth side of the IMU: realised sensor errors and their application to ideal increments.
 
-The errors follow the shared specification :mod:`micronav.core.sensor_spec` (spec section 4);
-the paper's simulations put every systematic error at its +-3 sigma maximum (spec section 8
-item 7), see :func:`worst_case_imu_errors`. This module imports only ``micronav.core`` (never
+The errors follow the shared specification :mod:`micronav.core.sensor_spec` (docs/model.md §4, (M-13)-(M-15));
+the paper's simulations put every systematic error at its +-3 sigma maximum (docs/model.md §11 item 7), see :func:`worst_case_imu_errors`. This module imports only ``micronav.core`` (never
 ``micronav.estimation``).
 
 Measurement model, per increment k spanning ``[t[k], t[k+1]]`` of length ``dt_k``::
@@ -228,7 +227,7 @@ class ImuErrorHistory:
 
 
 def draw_imu_errors(spec: ImuSpec, rng: np.random.Generator) -> ImuErrors:
-    """Draw one IMU's errors from ``spec`` (spec section 4).
+    """Draw one IMU's errors from ``spec`` (docs/model.md §4, (M-13)-(M-15)).
 
     Every term is an independent zero-mean normal with the spec's 1 sigma: biases, scale
     factors, the 6 off-diagonal misalignment terms per triad, the 9 g-sensitivity terms, and
@@ -262,7 +261,7 @@ def worst_case_imu_errors(
     *,
     include_gauss_markov: bool = True,
 ) -> ImuErrors:
-    """Every systematic error at exactly 3 sigma with the given signs (spec section 8 item 7).
+    """Every systematic error at exactly 3 sigma with the given signs (docs/model.md §11 item 7).
 
     Parameters
     ----------
@@ -307,7 +306,7 @@ def session_position_error_n(
     Linear propagation for an IMU at rest in the normal frame (straight and level flight at
     constant velocity; transport rate and Schuler feedback neglected, T = 11 s << 84 min),
     with ``f_n = (0, g, 0)``, the Earth rate ``omega_n`` as the true rate and the attitude
-    error ``phi`` of ``C_est = (I - [phi x]) C_true`` (the 15-state convention, eq. 6-8)::
+    error ``phi`` of ``C_est = (I - [phi x]) C_true`` (the 15-state convention, the paper's eqs. 6-8, docs/model.md (M-45), (M-46))::
 
         df_b = b_a + x_a(0) + (diag(s_a) + M_a) f_b
         dw_b = b_g + x_g(0) + (diag(s_g) + M_g) omega_b + G f_b
@@ -323,7 +322,7 @@ def session_position_error_n(
         Body-to-normal attitude; default identity (level, heading north: forward = north,
         up = up, starboard = east).
     duration : float
-        Session length T, s (spec section 1: 11 s).
+        Session length T, s (docs/model.md §1, §3.3: 11 s).
     lat : float
         Latitude, rad (sets the Earth rate).
     g : float
@@ -383,7 +382,7 @@ def worst_case_signs(
     los_n=None,
     include_gauss_markov: bool = True,
 ) -> ImuErrorSigns:
-    """Signs of the systematic errors that maximise a session's position error (spec 8 item 7).
+    """Signs of the systematic errors that maximise a session's position error (docs/model.md §11 item 7).
 
     The paper puts every systematic error at +-3 sigma but does not say which signs. This
     search chooses them: each error p alone at +3 sigma gives, by the linear closed form of
@@ -419,7 +418,7 @@ def worst_case_signs(
     C_n_b : array_like (3, 3), optional
         Body-to-normal attitude (straight and level: a heading rotation); default identity.
     duration : float
-        Session length, s (spec section 1: 11 s).
+        Session length, s (docs/model.md §1, §3.3: 11 s).
     lat : float
         Latitude, rad.
     los_n : array_like (3,), optional
@@ -592,7 +591,7 @@ def simulate_imu(
     spec: ImuSpec,
     rng: np.random.Generator,
 ) -> tuple[ImuSamples, ImuErrorHistory]:
-    """Measured increments and the true bias histories (spec section 4).
+    """Measured increments and the true bias histories (docs/model.md §4, (M-13)-(M-15)).
 
     See the module docstring for the model. The random streams come from
     ``rng.spawn(4)`` (accelerometer and gyro Gauss-Markov drives, accelerometer and gyro white
@@ -663,7 +662,7 @@ def apply_imu_errors(
     """Measured increments: ideal ones corrupted by ``errors`` and the spec's random processes.
 
     ``measured = (I + scale + misalignment) @ true + bias + GM(t) + white noise``
-    (+ g-sensitive drift ``G @ dvel`` for the gyros), on increments (spec section 4); the
+    (+ g-sensitive drift ``G @ dvel`` for the gyros), on increments (docs/model.md §4, (M-13)-(M-15)); the
     ``ideal`` preset with zero errors returns the samples bit-for-bit unchanged. Same as
     :func:`simulate_imu` without the history.
     """
@@ -671,7 +670,7 @@ def apply_imu_errors(
 
 
 # --------------------------------------------------------------------------------------------
-# The hard world (issue 10, docs/world.md): the unit in the aircraft and its output stage
+# The hard world (docs/world.md): the unit in the aircraft and its output stage
 # --------------------------------------------------------------------------------------------
 
 

@@ -1,4 +1,5 @@
-"""The radar's own measurement of the APC velocity along the line of sight (eq. 1).
+"""The radar's own measurement of the APC velocity along the line of sight (the paper's eq. 1,
+docs/model.md (M-30)).
 
 Truth side: the Doppler of the centre of the mapped area gives the Earth-relative velocity
 of the APC projected on the unit vector from the APC to the scene centre; the radar knows
@@ -30,7 +31,7 @@ def radar_los_observation(t: float, apc_pos_e, apc_vel_e, C_e_b, scene_e, sigma_
 
 
 # --------------------------------------------------------------------------------------------
-# The hard world's radar (issue 10, docs/world.md)
+# The hard world's radar (docs/world.md)
 # --------------------------------------------------------------------------------------------
 
 
