@@ -51,7 +51,7 @@ def slow_reference(tmp_path_factory):
 
 def _cli(*args, **kw):
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
-    return subprocess.Popen([sys.executable, "-m", "micronav.cli_campaign", *args], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "micronav.cli", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, **kw)
 
 
@@ -335,9 +335,9 @@ def test_progress_line_has_an_eta():
 
 
 def test_cli_bad_key_exits_2(capsys, tmp_path):
-    from micronav import cli_campaign
+    from micronav import cli
 
-    rc = cli_campaign.main(["mc", "paper-fig6", "--runs", "1", "--out", str(tmp_path / "o"),
+    rc = cli.main(["mc", "paper-fig6", "--runs", "1", "--out", str(tmp_path / "o"),
                             "--set", "imu.overrides.nope=1"])
     assert rc == 2
     assert "unknown engineering key" in capsys.readouterr().err

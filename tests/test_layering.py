@@ -19,12 +19,11 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "micronav"
 #: part -> parts of micronav it must never import (directly, at any level)
 FORBIDDEN = {
     "core": {"simulation", "estimation", "gnss", "evaluation", "campaign", "io", "scenarios", "scenario",
-             "pipeline", "main_run", "cli", "cli_campaign"},
+             "pipeline", "main_run", "cli"},
     "estimation": {"simulation", "gnss", "evaluation", "campaign", "io", "scenario", "pipeline", "main_run",
-                   "cli", "cli_campaign"},
-    "simulation": {"estimation", "evaluation", "campaign", "io", "scenario", "pipeline", "main_run", "cli",
-                   "cli_campaign"},
-    "gnss": {"simulation", "estimation", "evaluation", "campaign", "pipeline", "main_run", "cli", "cli_campaign"},
+                   "cli"},
+    "simulation": {"estimation", "evaluation", "campaign", "io", "scenario", "pipeline", "main_run", "cli"},
+    "gnss": {"simulation", "estimation", "evaluation", "campaign", "pipeline", "main_run", "cli"},
 }
 
 

@@ -90,9 +90,9 @@ def test_sweep_report_renders_in_chromium(sweep_store, tmp_path):
 
 
 def test_report_cli(store, capsys):
-    from micronav import cli_campaign
+    from micronav import cli
 
-    assert cli_campaign.main(["report", str(store), "--quiet"]) == 0
+    assert cli.main(["report", str(store), "--quiet"]) == 0
     assert "report written to" in capsys.readouterr().out
-    assert cli_campaign.main(["report", str(store / "runs")]) == 2
+    assert cli.main(["report", str(store / "runs")]) == 2
     assert "not a campaign store" in capsys.readouterr().err

@@ -1,8 +1,12 @@
-"""The command line: parse, call the library, write outputs. No algorithm here."""
+"""The command line, every command of ``micronav``: parse, call the library, print. No
+algorithm here, and nothing numerical imported until a command runs (``micronav --help`` is
+instant). ``python -m micronav.cli ...`` is the same program.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -36,13 +40,78 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--out", type=Path, default=None, help="output directory (default out/SCENARIO-budget)")
     b.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     b.add_argument("--quiet", action="store_true", help="no progress output")
-    from micronav import cli_campaign
-
-    cli_campaign.register(sub)
-    from micronav.sar import cli as sar_cli
-
-    sar_cli.register(sub)
+    _campaign_parsers(sub)
+    _sar_parser(sub)
     return p
+
+
+def _cores() -> int:
+    # the same as campaign.engine.default_workers, without importing the numerical stack
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _common(p: argparse.ArgumentParser, runs_default: int | None) -> None:
+    p.add_argument("scenario", help="built-in name or TOML file")
+    p.add_argument("--runs", type=int, default=runs_default, required=runs_default is None,
+                   help="number of Monte Carlo runs" + ("" if runs_default is None else " per point"))
+    p.add_argument("--seed", type=int, default=None, help="overrides the scenario's seed")
+    p.add_argument("--out", type=Path, default=None, help="store directory")
+    p.add_argument("--workers", type=int, default=None,
+                   help=f"local worker processes (default: all cores, here {_cores()})")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run on this existing Dask cluster instead of local processes")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def _campaign_parsers(subparsers) -> None:
+    """``mc``, ``sweep`` and ``report`` (docs/campaigns.md)."""
+    mc = subparsers.add_parser(
+        "mc", help="Monte Carlo campaign of a scenario into a resumable store",
+        description="Run N Monte Carlo runs (each from its own random streams spawned from the seed) into a "
+                    "store; rerunning the same command finishes only the missing runs.")
+    _common(mc, None)
+    mc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override, e.g. imu.worst_case=false or imu.overrides.accel.bias_g=1e-4")
+    mc.set_defaults(handler=_cmd_mc)
+    sw = subparsers.add_parser(
+        "sweep", help="a campaign per point of a grid of overrides, and trade curves",
+        description="--set KEY=V1,V2,... sweeps KEY (the grid is the cartesian product of every comma list); "
+                    "--set KEY=V applies to every point.")
+    _common(sw, 20)
+    sw.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2,...")
+    sw.set_defaults(handler=_cmd_sweep)
+    rp = subparsers.add_parser("report", help="write a self-contained HTML report of a campaign or sweep store")
+    rp.add_argument("directory", type=Path, help="a campaign store (micronav mc) or a sweep store (micronav sweep)")
+    rp.add_argument("--output", type=Path, default=None, help="HTML file (default DIR/report.html)")
+    rp.add_argument("--figures", type=Path, default=None, metavar="DIR",
+                    help="also write every figure as a PNG file into DIR")
+    rp.add_argument("--quiet", action="store_true", help="no progress output")
+    rp.set_defaults(handler=_cmd_report)
+
+
+def _sar_parser(subparsers) -> None:
+    """``sar`` (docs/sar.md)."""
+    p = subparsers.add_parser(
+        "sar", help="point targets focused with the estimated APC trajectory (IRW, PSLR, ISLR, shift)",
+        description="Simulate range-compressed echoes of a grid of point targets around a session's scene centre "
+                    "from the true APC trajectory, focus them by back-projection with the true and the estimated "
+                    "trajectory (and PGA), write sar.json and one PNG per target.")
+    p.add_argument("scenario", help="built-in name or TOML file")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default out/sar/SCENARIO)")
+    p.add_argument("--session", default=None, metavar="K|all",
+                   help="session index, as in sessions.nc (default: the run's first session), or 'all' "
+                        "(5 sessions spread over the run)")
+    p.add_argument("--targets", default="3x3", metavar="RxA",
+                   help="target grid: ground-range x along-track counts (default 3x3; spacing sar.target_spacing_m)")
+    p.add_argument("--autofocus", default=None, metavar="pga", help="also autofocus the estimated images: 'pga'")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario override, e.g. sar.aperture_s=2 or sar.window=hamming")
+    p.add_argument("--force", action="store_true", help="replace an existing output directory")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(handler=_cmd_sar)
 
 
 def _cmd_scenarios(args) -> int:
@@ -107,18 +176,63 @@ def _cmd_budget(args) -> int:
     return 0
 
 
+def _cmd_mc(args) -> int:
+    from micronav import campaign
+    from micronav.campaign import engine
+
+    scn = campaign.resolve_scenario(args.scenario, args.set, args.seed)
+    out = args.out if args.out is not None else Path("out") / "mc" / scn.name
+    campaign.run_campaign(scn, out, args.runs, workers=args.workers, scheduler=args.scheduler,
+                          progress=not args.quiet)
+    summary, text = engine.summarize_store(out)
+    print(text)
+    print(f"campaign stored in {out} ({summary.attrs['runs']} runs); "
+          f"'micronav report {out}' writes the HTML report")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from micronav.campaign import sweep
+    from micronav.evaluation import report
+
+    fixed, axes = sweep.parse_grid(args.set)
+    name = Path(args.scenario).stem
+    out = args.out if args.out is not None else Path("out") / "sweep" / name
+    sweep.run_sweep(args.scenario, args.set, out, args.runs, seed=args.seed, workers=args.workers,
+                    scheduler=args.scheduler, progress=not args.quiet)
+    meta, summ = sweep.sweep_summary(out)
+    png = report.write_trade_curves(out, meta, summ)
+    print(report.format_sweep_table(meta, summ))
+    print(f"sweep stored in {out}; trade curves in {png}; 'micronav report {out}' writes the HTML report")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from micronav.evaluation import report
+
+    path = report.write_report(args.directory, args.output, progress=not args.quiet, figures_dir=args.figures)
+    print(f"report written to {path}" + (f"; figures in {args.figures}" if args.figures else ""))
+    return 0
+
+
+def _cmd_sar(args) -> int:
+    from micronav.sar import run
+
+    table, out = run.run_sar(args.scenario, args.set, args.out, args.session, args.targets, args.autofocus,
+                             args.force, progress=not args.quiet)
+    print(table)
+    print(f"results written to {out}")
+    return 0
+
+
 class UserError(Exception):
     """An error of the user's input, shown as one line with exit status 2."""
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from micronav import cli_campaign
-
-    handlers = {"scenarios": _cmd_scenarios, "show": _cmd_show, "run": _cmd_run, "gnss": _cmd_gnss}
-    handlers["budget"] = _cmd_budget
-    handlers.update(cli_campaign.HANDLERS)
-    handlers.setdefault(args.command, getattr(args, "handler", None))  # a registered command's own handler
+    handlers = {"scenarios": _cmd_scenarios, "show": _cmd_show, "run": _cmd_run, "gnss": _cmd_gnss,
+                "budget": _cmd_budget, "mc": _cmd_mc, "sweep": _cmd_sweep, "report": _cmd_report, "sar": _cmd_sar}
     try:
         return handlers[args.command](args)
     except KeyboardInterrupt:

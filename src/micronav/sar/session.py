@@ -1,6 +1,6 @@
 """Point targets of a mapping session imaged with the true, the estimated and the
 autofocused APC trajectory (docs/sar.md): the glue between a run's session records and the
-radar simulation, with no file or figure (those are :mod:`micronav.sar.cli`)."""
+radar simulation, with no file or figure (those are :mod:`micronav.sar.run`)."""
 
 from __future__ import annotations
 

@@ -1,41 +1,23 @@
-"""``micronav sar``: point targets of a scenario's session(s) imaged with the true, the
-estimated and (``--autofocus pga``) the autofocused APC trajectory (docs/sar.md).
-
-``register(subparsers)`` adds the command to micronav's parser and sets ``handler``;
-``HANDLERS`` maps the name to it. Parse, call the library, write: no algorithm here. The
-numerical stack is imported by the handler only (``micronav --help`` stays instant).
+"""``micronav sar`` as a library call: the chosen sessions of a scenario run, their point
+targets imaged and analysed, ``sar.json`` and the figures written (docs/sar.md). The images
+and their analysis are :mod:`micronav.sar.session`; the command line is :mod:`micronav.cli`.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
+import json
+import shutil
+import time
 from pathlib import Path
+
+import numpy as np
+
+from micronav import __version__, pipeline, scenario
+from micronav.sar import focus, plots
+from micronav.sar import session as sar_session
 
 #: sessions imaged by ``--session all``: evenly spread over the run, first and last included
 ALL_SAMPLE = 5
-
-
-def register(subparsers) -> None:
-    """Add ``sar`` to an ``argparse`` subparsers object."""
-    p = subparsers.add_parser(
-        "sar", help="point targets focused with the estimated APC trajectory (IRW, PSLR, ISLR, shift)",
-        description="Simulate range-compressed echoes of a grid of point targets around a session's scene centre "
-                    "from the true APC trajectory, focus them by back-projection with the true and the estimated "
-                    "trajectory (and PGA), write sar.json and one PNG per target.")
-    p.add_argument("scenario", help="built-in name or TOML file")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default out/sar/SCENARIO)")
-    p.add_argument("--session", default=None, metavar="K|all",
-                   help="session index, as in sessions.nc (default: the run's first session), or 'all' "
-                        f"({ALL_SAMPLE} sessions spread over the run)")
-    p.add_argument("--targets", default="3x3", metavar="RxA",
-                   help="target grid: ground-range x along-track counts (default 3x3; spacing sar.target_spacing_m)")
-    p.add_argument("--autofocus", default=None, metavar="pga", help="also autofocus the estimated images: 'pga'")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="scenario override, e.g. sar.aperture_s=2 or sar.window=hamming")
-    p.add_argument("--force", action="store_true", help="replace an existing output directory")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.set_defaults(handler=cmd_sar)
 
 
 def _session_choice(text: str | None):
@@ -50,31 +32,21 @@ def _session_choice(text: str | None):
     return k
 
 
-def _validate(args) -> tuple:
-    from micronav.sar import session as sar_session
-
-    choice = _session_choice(args.session)
-    grid = sar_session.parse_grid(args.targets)
-    if args.autofocus not in (None, "pga"):
-        raise ValueError(f"--autofocus {args.autofocus!r}: expected 'pga'")
-    return choice, grid
-
-
-def cmd_sar(args) -> int:
-    choice, grid = _validate(args)  # before any work: bad options cost nothing
-    import json
-    import shutil
-    import time
-
-    import numpy as np
-
-    from micronav import __version__, pipeline, scenario
-    from micronav.sar import focus, plots
-    from micronav.sar import session as sar_session
-
-    scn = scenario.resolve_scenario(args.scenario, args.set)
-    out = args.out if args.out is not None else Path("out") / "sar" / scn.name
-    if out.exists() and not args.force:
+def run_sar(scenario_source, sets=(), out=None, session=None, targets="3x3", autofocus=None, force=False,
+            progress=True) -> tuple[str, Path]:
+    """``micronav sar``: image the point targets of the chosen session(s) of a scenario with the
+    true, the estimated and (``autofocus='pga'``) the autofocused APC trajectory; write
+    ``sar.json`` and one PNG per target to ``out`` (written under a temporary name, renamed
+    when complete; an existing directory only with ``force``). ``session``: a session index
+    as in sessions.nc (text or int), ``'all'`` (:data:`ALL_SAMPLE` spread over the run) or
+    None (the run's first). Returns the summary table and the directory."""
+    choice = _session_choice(None if session is None else str(session))
+    grid = sar_session.parse_grid(targets)
+    if autofocus not in (None, "pga"):
+        raise ValueError(f"--autofocus {autofocus!r}: expected 'pga'")
+    scn = scenario.resolve_scenario(scenario_source, list(sets))
+    out = Path(out) if out is not None else Path("out") / "sar" / scn.name
+    if out.exists() and not force:
         raise FileExistsError(f"output directory {out} exists; choose another --out or pass --force")
     radar = focus.Radar.from_config(scn.sar)
     run_scn = scn
@@ -82,7 +54,6 @@ def cmd_sar(args) -> int:
         need = 1 if choice is None else choice + 1
         cap = need if scn.sessions.max_sessions is None else min(scn.sessions.max_sessions, need)
         run_scn = scn.model_copy(update={"sessions": scn.sessions.model_copy(update={"max_sessions": cap})})
-    progress = not args.quiet
     t_start = time.monotonic()
     result = pipeline.execute(run_scn, 0, progress=progress)
     n = len(result.records)
@@ -103,7 +74,7 @@ def cmd_sar(args) -> int:
     rows, sessions, figures = [], [], []
     for k in picks:
         rec = result.records[k]
-        images = sar_session.image_session(rec, scn, grid, args.autofocus, progress)
+        images = sar_session.image_session(rec, scn, grid, autofocus, progress)
         rows += sar_session.target_rows(images, radar)
         sessions.append({"index": int(rec.session.index), "t0_s": float(rec.session.t0),
                          "n_targets": len(images.targets), "pixel_pulses": images.pixel_pulses,
@@ -116,16 +87,14 @@ def cmd_sar(args) -> int:
             plots.target_figure(ti, radar, title, tmp / name)
             figures.append(name)
     summary = _summary(rows)
-    doc = {"scenario": scn.name, "micronav_version": __version__, "autofocus": args.autofocus,
+    doc = {"scenario": scn.name, "micronav_version": __version__, "autofocus": autofocus,
            "targets_grid": list(grid), "sar": scn.sar.model_dump(mode="json"), "sessions": sessions,
            "summary": summary, "targets": rows, "figures": figures, "seconds": time.monotonic() - t_start}
     (tmp / "sar.json").write_text(json.dumps(doc, indent=2))
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)
-    print(format_summary(scn.name, summary))
-    print(f"results written to {out}")
-    return 0
+    return format_summary(scn.name, summary), out
 
 
 def _summary(rows: list[dict]) -> dict:
@@ -157,34 +126,3 @@ def format_summary(name: str, summary: dict) -> str:
                      f" {s['pslr_azimuth_change_db_max']:+6.2f} dB {s['islr_azimuth_change_db_max']:+6.2f} dB"
                      f" {1e3 * s['shift_azimuth_m_max']:8.1f} mm {1e3 * s['shift_range_m_max']:8.1f} mm")
     return "\n".join(lines)
-
-
-HANDLERS = {"sar": cmd_sar}
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``micronav sar`` alone (same error handling as ``micronav``)."""
-    p = argparse.ArgumentParser(prog="micronav", description="micronav SAR point targets")
-    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    register(p.add_subparsers(dest="command", required=True))
-    args = p.parse_args(argv)
-    try:
-        return args.handler(args)
-    except KeyboardInterrupt:
-        print("micronav: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:  # noqa: BLE001 - the boundary that turns errors into messages
-        from micronav.scenario import ScenarioError
-
-        if args.debug:
-            raise
-        if isinstance(exc, (ScenarioError, ValueError, FileExistsError, FileNotFoundError)):
-            print(f"micronav: {exc}", file=sys.stderr)
-            return 2
-        print(f"micronav: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
-              file=sys.stderr)
-        return 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
