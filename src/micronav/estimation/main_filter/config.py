@@ -90,6 +90,17 @@ class MainFilterConfig:
     non-finite), which widens the velocity and attitude covariance by ``(sigma T)^2`` for a
     gap of length T; ``reset_pos_sigma_m``, ``reset_vel_sigma_mps`` the covariance a
     ``gnss_reset`` widens position and velocity to.
+
+    Inter-system biases (docs/model.md (M-77)-(M-79); only when the observations hold
+    satellites of more than one system, PRN codes ``100 k + n`` of
+    :data:`micronav.gnss.signals.SYSTEM_ORDER`): one state per system beyond the reference
+    (the first of GRECJ present; GPS in practice), the receiver's delay of that system's
+    signals against the reference clock, m. A random walk of density ``isb_rw_m_rts^2``
+    (m^2/s; default 1 mm/sqrt(s), 6 cm over an hour: receivers' inter-system biases vary
+    with temperature by centimetres to decimetres a day) from the first epoch's median
+    residuals with prior 1-sigma ``isb_sigma0_m`` (default 30 m: receivers' GPS-Galileo and
+    GPS-GLONASS biases are a few to ~100 ns). The rates carry no such term (the bias's
+    drift is zero: the systems share the clock drift).
     """
 
     accel_vrw_mps_rts: float
@@ -131,6 +142,8 @@ class MainFilterConfig:
     reset_pos_sigma_m: float = 100.0
     reset_vel_sigma_mps: float = 10.0
     pr_noise_corr_s: float = 0.25
+    isb_sigma0_m: float = 30.0
+    isb_rw_m_rts: float = 1e-3
 
     def __post_init__(self):
         for f in fields(self):
@@ -278,6 +291,7 @@ _FIELD_KIND: dict[str, str] = {
     "range_bias_slots": "count>=0", "range_bias_retention_s": "positive", "fde": "fde",
     "imu_gap_accel_mps2": "sigma", "imu_gap_rate_radps": "sigma",
     "reset_pos_sigma_m": "sigma", "reset_vel_sigma_mps": "sigma", "pr_noise_corr_s": "sigma",
+    "isb_sigma0_m": "sigma", "isb_rw_m_rts": "sigma",
 }
 _missing = {f.name for f in fields(MainFilterConfig)} ^ set(_FIELD_KIND)
 if _missing:  # a field added without saying what it must be

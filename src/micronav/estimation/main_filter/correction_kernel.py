@@ -36,13 +36,14 @@ IN_STATUS, IN_SLIPS, IN_ALARMS, IN_QUAR, IN_ROWS = range(5)
 def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interval, t_epoch, dt_capture, lever,
                     omega_e, c_light, cols, n0, prn, sat_pos, sat_vel, sat_clk, sat_drift, iono, tropo, el, pr, prr,
                     sig_pr, sig_prr, phase_ok, lock, prev_prn, prev_phase, prev_lock, prev_valid, slot_ch,
-                    slot_sigma2, slot_seen, bias_sigma_m, bias_iono_m, quar_ch, alt_hgeo, alt_lat, alt_lon,
+                    isb_ch, slot_sigma2, slot_seen, bias_sigma_m, bias_iono_m, quar_ch, alt_hgeo, alt_lat, alt_lon,
                     alt_terrain, alt_meas, alt_sigma, alt_lever_e, alt_floor, pr_floor, prr_floor, scaling, mask,
                     mean_rate, use_rates, gate2, min_sat, fde_on, chi2_tab, w_thr, max_excl, cusum_k, cusum_h,
                     bias_zthr, g_pos, g_neg, pr_infl, flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, sc_y,
                     sc_H, sc_R, sc_flag, stats, info):
     S = prn.shape[0]
     n = P.shape[0]
+    nb = slot_sigma2.shape[0]  # range-bias slots at n0.. (the inter-system biases follow them)
     icb, icp = cols[4], cols[6]
     for c in range(S):
         flag_ch[c] = -9
@@ -88,7 +89,7 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
         m = _pr_rows_kernel(pc, C, clk, lever, prn, sat_pos, sat_clk, iono, tropo, el, pr, sig_pr, pr_floor,
                             scaling, mask, cols, c_light, pr_infl, ch, y, H, R)
         # the rows with a range-bias slot (all of them when the slots are on), bias column set
-        if n > n0:
+        if nb > 0:
             k = 0
             for i in range(m):
                 s = slot_ch[ch[i]]
@@ -104,6 +105,12 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
                 H[k, n0 + s] = 1.0
                 k += 1
             m = k
+        # the inter-system bias of the row's system (docs/model.md (M-77)): rb[j], column n0 + j
+        for i in range(m):
+            j = isb_ch[ch[i]]
+            if j >= 0:
+                y[i] += rb[j]
+                H[i, n0 + j] = 1.0
         if use_rates and m > 0 and (not mean_rate or np.isfinite(interval)):
             mr = _prr_rows_kernel(pc, vel, C, omega, clk, sc[2], interval, sc[1], mean_rate, lever, omega_e, prn,
                                   sat_pos, sat_vel, sat_drift, el, prr, sig_prr, prr_floor, scaling, mask, cols,
@@ -116,7 +123,7 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
     for i in range(m):
         c = ch[i]
         prn_r[i] = prn[c]
-        slot_r[i] = slot_ch[c] if n > n0 else -1
+        slot_r[i] = slot_ch[c] if nb > 0 else -1
         quar_r[i] = quar_ch[c]
         row_of[c] = i
     prr_row = np.empty(mr, dtype=np.int64)

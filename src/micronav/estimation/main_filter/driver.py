@@ -27,6 +27,8 @@ from micronav.estimation.main_filter.state import (
     _MAX_TIME_OFFSET_S,
     _NO_CUSUM,
     LAYOUT,
+    N_SYSTEMS,
+    SYSTEM_STRIDE,
     UpdateStats,
 )
 
@@ -61,7 +63,10 @@ class MainFilterResult:
     the epoch's updates and ``pr_bias_z`` (E, S) the range-bias statistics of the FDE, per
     receiver channel (NaN where none); ``range_bias_m``
     (E, S) the per-channel pseudorange-bias estimates at the GNSS epochs, on the receiver's
-    channels (NaN where none; empty (E, 0) without GNSS or bias states).
+    channels (NaN where none; empty (E, 0) without GNSS or bias states). ``isb_systems`` the
+    systems with an inter-system bias state (indices into ``micronav.gnss.signals.SYSTEM_ORDER``,
+    docs/model.md (M-77)) and ``isb_m`` (E, len(isb_systems)) their estimates at the epochs, m
+    (empty without them: one system only).
     """
 
     t: np.ndarray
@@ -106,6 +111,8 @@ class MainFilterResult:
     pr_z: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     pr_bias_z: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     range_bias_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
+    isb_systems: tuple = ()
+    isb_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
 
     @property
     def rejected_total(self) -> int:
@@ -234,8 +241,10 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
 
     n_ch = gnss.prn.shape[1] if gnss is not None else 0
     slots = max(config.range_bias_slots, n_ch) if (config.range_bias_enabled and n_ch) else 0
+    isb_systems = inter_system_biases(gnss)
+    kw = {"isb_systems": isb_systems} if isb_systems else {}  # (the tests' GPS oracles take no such argument)
     flt = filter_cls(config, float(imu.t[0]), nav0, P0, accel_bias_b, gyro_bias_b, clock, terrain=terrain,
-                     range_bias_slots=slots)
+                     range_bias_slots=slots, **kw)
     flt.events = log
     flt.epoch_interval_s = epoch_interval
     n = LAYOUT.n
@@ -253,6 +262,7 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
     ep_bias = np.full((E, n_bias), np.nan)
     ep_z = np.full((E, n_ch), np.nan)
     ep_bz = np.full((E, n_ch), np.nan)
+    ep_isb = np.full((E, len(isb_systems)), np.nan)
     H = sum(ev_hand.values())
     ho_t = np.zeros(H)
     ho_pos = np.zeros((H, 3))
@@ -275,6 +285,8 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
                 ch_b, sl_b = flt._epoch_bias
                 ep_bias[e, ch_b] = flt.range_bias[sl_b] - flt.dx[n + sl_b]
         flt.feedback()
+        if isb_systems:
+            ep_isb[e] = flt.isb
         pos[j], vel[j], Cs[j] = flt.pos_e, flt.vel_e, flt.C_e_b
         ep_node[e] = j
         ep_st[e] = np.array(stats, dtype=float)
@@ -302,6 +314,8 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
 
     if not flt._structured:  # the compiled loop's propagation needs the block structure of LAYOUT
         raise ValueError("the main filter's error dynamics lost the block structure of LAYOUT")
+    if isb_systems and walk is _run_fused:  # the compiled loop knows one system only
+        walk = walk_nodes
     walk(flt, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, ev_sc, gnss, (t_alt, h_alt, s_alt)
          if altimeter is not None else None, (pos, vel, Cs), (ep_node, ep_st, ep_x, ep_sig, ep_bias, ep_z, ep_bz),
          (ho_t, ho_pos, ho_vel, ho_C, ho_x, ho_P), cnt, correction_node, finish_correction, handover_node)
@@ -328,7 +342,43 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
         nis_pr=st[:, col["nis_pr"]], nis_prr=st[:, col["nis_prr"]], nis_alt=st[:, col["nis_alt"]],
         scalar_used=ints("scalar_used"), scalar_rejected=ints("scalar_rejected"), nis_scalar=st[:, col["nis_scalar"]],
         range_bias_m=ep_bias[:ne], pr_z=ep_z[:ne], pr_bias_z=ep_bz[:ne],
+        isb_systems=isb_systems, isb_m=ep_isb[:ne],
     )
+
+
+def inter_system_biases(gnss: GnssObservations | None) -> tuple:
+    """The systems that get an inter-system-bias state (docs/model.md (M-77)): every system
+    of the channels' PRN codes (``prn // SYSTEM_STRIDE``) but the reference, the first of
+    G R E C J present; () for one system (GPS alone: the filter as it was, bit for bit)."""
+    if gnss is None or gnss.prn.size == 0:
+        return ()
+    prn = np.asarray(gnss.prn)
+    k = np.unique(prn[prn >= 0] // SYSTEM_STRIDE)
+    if k.size and k.max() >= N_SYSTEMS:
+        raise ValueError(f"GnssObservations.prn: code {int(prn.max())} is of no system (expected "
+                         f"{SYSTEM_STRIDE} k + n with k < {N_SYSTEMS})")
+    return tuple(int(x) for x in k[1:])
+
+
+def walk_nodes(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, ev_sc, gnss, alt,
+               out_nav, out_ep, out_ho, cnt, correction_node, finish_correction, handover_node) -> None:
+    """The per-node walk (the filter with inter-system biases, which the compiled loop of
+    :mod:`.loop_kernel` does not carry): predict to each event node, correct, hand over. The
+    corrections are the same fused kernel's."""
+    pos, vel, Cs = out_nav
+    j_prev = 0
+    for j in events:
+        if j > j_prev:
+            k0, k1 = nodes[j_prev], nodes[j]
+            nav = flt.predict(imu.slice(k0, k1), None if filled is None else filled[k0:k1])
+            local = nodes[j_prev + 1: j + 1] - k0
+            pos[j_prev + 1: j + 1] = nav.pos_f[local]
+            vel[j_prev + 1: j + 1] = nav.vel_f[local]
+            Cs[j_prev + 1: j + 1] = nav.C_f_b[local]
+            j_prev = j
+        if j in ev_gnss or j in ev_alt or j in ev_sc:
+            correction_node(j)
+        handover_node(j)
 
 
 def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, ev_sc, gnss, alt,

@@ -33,6 +33,8 @@ from micronav.estimation.main_filter.state import (
     _NO_SLOT,
     _ZERO3,
     LAYOUT,
+    N_SYSTEMS as _N_SYSTEMS,
+    SYSTEM_STRIDE,
     NavContext,
     UpdateStats,
     _stats,
@@ -65,6 +67,10 @@ class MainFilter(RangeBiasSlots):
     ``terrain``: callable ``(lat, lon) -> m`` or an object with ``.height`` (altimeter only).
     ``range_bias_slots``: number of range-bias slots (default the config's; at least the
     receiver's channel count is needed so that every tracked satellite has one).
+    ``isb_systems``: the systems (indices into :data:`micronav.gnss.signals.SYSTEM_ORDER`,
+    a PRN code's ``prn // 100``) that get an inter-system bias state against the reference
+    clock (docs/model.md (M-77)-(M-79)); they follow the range-bias slots in ``P`` and
+    ``dx``, their estimates are ``isb`` (m). Empty (GPS alone): no such states.
     """
 
     layout = LAYOUT
@@ -97,7 +103,7 @@ class MainFilter(RangeBiasSlots):
 
     def __init__(self, config: MainFilterConfig, t0: float, nav0: strapdown.NavState, P0,
                  accel_bias_b=None, gyro_bias_b=None, clock=None, alt_bias_m: float = 0.0,
-                 terrain=None, range_bias_slots: int | None = None):
+                 terrain=None, range_bias_slots: int | None = None, isb_systems=()):
         L = LAYOUT
         self.config = config
         self.t = float(t0)
@@ -118,17 +124,29 @@ class MainFilter(RangeBiasSlots):
         if not config.range_bias_enabled:
             nb = 0
         self.nb = nb
-        self.n = L.n + nb
+        # ---- inter-system biases (after the slots): the tail of the bias-state array
+        self.isb_systems = tuple(int(k) for k in isb_systems)
+        self.n_isb = len(self.isb_systems)
+        self.n = L.n + nb + self.n_isb
         self._bias_prior = float(config.range_bias_sigma(np.pi / 2)) if nb else 0.0
-        self.range_bias = np.zeros(nb)
+        #: every bias state's estimate (m): the range-bias slots, then the inter-system biases
+        self._bias = np.zeros(nb + self.n_isb)
+        self.range_bias = self._bias[:nb]
+        self.isb = self._bias[nb:]
+        self._isb_index = np.full(_N_SYSTEMS, -1, dtype=np.int64)  # system -> index into _bias
+        for j, k in enumerate(self.isb_systems):
+            if not 0 <= k < _N_SYSTEMS:
+                raise ValueError(f"MainFilter isb_systems: system index {k} outside 0..{_N_SYSTEMS - 1}")
+            self._isb_index[k] = nb + j
+        self._isb_q = config.isb_rw_m_rts**2
         self.slot_prn = np.full(nb, -1, dtype=int)
         self._slot_seen = np.full(nb, -math.inf)
         self._slot_sigma2 = np.full(nb, self._bias_prior**2)
         self._prn_slot: dict[int, int] = {}
         self._bias_inv_tau = _inv_tau(config.range_bias_tau_s)
         P0 = np.asarray(P0, dtype=float)
-        P = np.diag(np.r_[np.zeros(L.n), self._slot_sigma2])
-        if P0.shape == (self.n, self.n) and nb:
+        P = np.diag(np.r_[np.zeros(L.n), self._slot_sigma2, np.full(self.n_isb, config.isb_sigma0_m**2)])
+        if P0.shape == (self.n, self.n) and (nb or self.n_isb):
             P = P0.copy()
         else:
             P[: L.n, : L.n] = initial_covariance(config, P0)
@@ -222,6 +240,9 @@ class MainFilter(RangeBiasSlots):
             decay = np.where(active, d, 1.0)
             qd_b = np.where(active, self._slot_sigma2 * (1.0 - d * d), 0.0)
             self.range_bias *= decay
+        if self.n_isb:  # the inter-system biases: random walks (M-78)
+            decay = np.r_[decay, np.ones(self.n_isb)]
+            qd_b = np.r_[qd_b, np.full(self.n_isb, self._isb_q * DT)]
         if self._structured:  # the kernels called directly (the arrays are known good)
             dth_c = np.empty((n_inc, 3))
             dv_c = np.empty((n_inc, 3))
@@ -253,7 +274,8 @@ class MainFilter(RangeBiasSlots):
             self.P = P
         else:
             self.P = PG.propagate_covariance(self.P, self._F0, self._idx, grad, fsf, C_mid, dts, DT, self._q, q_vel,
-                                             q_att, None if not self.nb else decay, None if not self.nb else qd_b,
+                                             q_att, None if self.n == LAYOUT.n else decay,
+                                             None if self.n == LAYOUT.n else qd_b,
                                              structured=False)
 
         self.pos_e = nav.pos_f[-1].copy()
@@ -284,14 +306,36 @@ class MainFilter(RangeBiasSlots):
                           self.clock_bias + self.clock_drift * dt, self.clock_drift, self.alt_bias,
                           self.clock_bias_prev, interval)
 
+    def _isb_channels(self, prn: np.ndarray) -> np.ndarray:
+        """Index into the bias states of each channel's inter-system bias (S,) (-1: none, the
+        reference system's channels and empty ones)."""
+        if not self.n_isb:
+            return np.full(len(prn), -1, dtype=np.int64)
+        sys_k = np.clip(prn // SYSTEM_STRIDE, 0, _N_SYSTEMS - 1)
+        return np.where(prn >= 0, self._isb_index[sys_k], -1).astype(np.int64)
+
     def _initialize_clock(self, ctx: NavContext, obs: GnssObservations, k: int) -> None:
-        """Clock bias and drift from the median residuals of the epoch at the current state."""
+        """Clock bias and drift from the median residuals of the epoch at the current state
+        (the clock from the reference system's channels; each inter-system bias from its
+        system's median residual against that clock, (M-79))."""
         L = LAYOUT
         ch = np.flatnonzero(self.pseudorange.usable(obs, k))
         if ch.size == 0:
             return
         ctx.clock_bias_m = ctx.clock_drift_mps = 0.0
-        self.clock_bias = float(np.median(obs.pseudorange_m[k, ch] - self.pseudorange.predict(ctx, obs, k, ch)))
+        res = obs.pseudorange_m[k, ch] - self.pseudorange.predict(ctx, obs, k, ch)
+        if self.n_isb:
+            isb_ch = self._isb_channels(obs.prn[k, ch].astype(np.int64))
+            ref = isb_ch < 0
+            if not ref.any():
+                return  # no satellite of the reference system yet: wait for one
+            self.clock_bias = float(np.median(res[ref]))
+            for j in range(self.n_isb):
+                own = isb_ch == self.nb + j
+                if own.any():
+                    self.isb[j] = float(np.median(res[own])) - self.clock_bias
+        else:
+            self.clock_bias = float(np.median(res))
         chr_ = np.flatnonzero(self.pseudorange_rate.usable(obs, k))
         if chr_.size:  # the drift as an instantaneous rate: good to the clock's short-term noise
             instantaneous = replace(self.pseudorange_rate, clock_mean_rate=False)
@@ -400,6 +444,7 @@ class MainFilter(RangeBiasSlots):
             prn = obs.prn[k].astype(np.int64, copy=False)
             S = len(prn)
             slot_ch = self._slot_channels(prn, obs.elevation[k], t) if self.nb else np.full(S, -1, dtype=np.int64)
+            isb_ch = self._isb_channels(prn)
             if mon is not None and mon.any_excluded:
                 quar_ch = (prn >= 0) & mon.excluded(np.maximum(prn, 0))
             else:
@@ -415,7 +460,7 @@ class MainFilter(RangeBiasSlots):
                    obs.lock_count[k].astype(np.int64, copy=False))
         else:
             t, dt_ctx, interval, S = self.t, 0.0, math.nan, 0
-            row, slot_ch, quar_ch = self._no_obs, _NO_SLOT, _NO_QUAR
+            row, slot_ch, quar_ch, isb_ch = self._no_obs, _NO_SLOT, _NO_QUAR, _NO_SLOT
             prn = row[0]
             pp, pph, pl, pt, prev_valid = _NO_SLOT, _NO_QUAR, _NO_SLOT, math.nan, False
         ma = len(alt)
@@ -461,9 +506,9 @@ class MainFilter(RangeBiasSlots):
             mon._ensure(prn)
             g_pos, g_neg = mon.g_pos, mon.g_neg
         status = CK._correct_kernel(
-            self.pos_e, self.vel_e, self.C_e_b, self.omega_ib_b, self._sc, self.range_bias, self.P, self.dx, has,
+            self.pos_e, self.vel_e, self.C_e_b, self.omega_ib_b, self._sc, self._bias, self.P, self.dx, has,
             dt_ctx, interval, t, t - self.t, self._lever_gnss, earth.OMEGA_IE_E, C_LIGHT, self._cols, LAYOUT.n, *row,
-            pp, pph, pl, prev_valid, slot_ch, self._slot_sigma2, self._slot_seen, cfg.range_bias_sigma_m,
+            pp, pph, pl, prev_valid, slot_ch, isb_ch, self._slot_sigma2, self._slot_seen, cfg.range_bias_sigma_m,
             cfg.range_bias_iono_m, quar_ch, a_h, a_lat, a_lon, a_ter, a_meas, a_sig, lever_e, cfg.alt_floor_m,
             cfg.pr_floor_m, cfg.prr_floor_mps, cfg.floor_elevation_scaling, cfg.elevation_mask_rad,
             cfg.prr_clock_mean_rate, cfg.use_pseudorange_rate, gate2, cfg.min_satellites, on, self._chi2,
@@ -552,7 +597,7 @@ class MainFilter(RangeBiasSlots):
         as it is: the reset's Jacobian differs from I by [dphi x] / 2 (second order).
         """
         KU._feedback_kernel(self.pos_e, self.vel_e, self.C_e_b, self.ba, self.bg, self.omega_ib_b, self._sc,
-                            self.range_bias, self.dx, self._cols)
+                            self._bias, self.dx, self._cols)
 
     def checkpoint(self) -> tuple:
         """What :meth:`restore` needs to undo a correction (the state before it)."""

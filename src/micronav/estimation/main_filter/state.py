@@ -40,6 +40,11 @@ _MAX_TIME_OFFSET_S = 0.1
 _GRADIENT_REFRESH_M = 5000.0
 #: number of core states (the range-bias slots follow)
 L_N = LAYOUT.n
+#: a channel's PRN code is ``SYSTEM_STRIDE k + n``: satellite n of system k, the systems in
+#: the order G R E C J (``micronav.gnss.signals.SYSTEM_ORDER``; GPS PRNs are their numbers);
+#: the inter-system-bias states are per system k < N_SYSTEMS (docs/model.md (M-77))
+SYSTEM_STRIDE = 100
+N_SYSTEMS = 8
 
 _EMPTY_ROWS = (np.zeros(0), np.zeros((0, LAYOUT.n)), np.zeros(0))
 _NO_CUSUM = np.zeros(1)
