@@ -73,7 +73,7 @@ from micronav.gnss.signals import (
 from micronav.gnss.spp import SIGMA_A_M, SIGMA_B_M, SppResult, dops, write_csv
 
 __all__ = ["SUPPORTED", "Signals", "select_signals", "carrier_smooth", "solve_spp_multi", "run_spp_multi",
-           "parse_systems", "check_inputs"]
+           "parse_systems", "check_inputs", "satellite_states", "group_delays", "Precise"]
 
 #: systems the solver takes
 SUPPORTED = "GRECJ"
@@ -267,7 +267,7 @@ def carrier_smooth(obs: MixedObs, sig: Signals, window_s: float) -> Signals:
                    sig.notes + (f"code smoothed with the carrier over {window_s:g} s",))
 
 
-class _Precise:
+class Precise:
     """Satellite states from SP3 (+ RINEX clock) at (week, sow) queries, names -> codes."""
 
     def __init__(self, orbit: PreciseOrbit, clock: PreciseClock | None):
@@ -289,6 +289,44 @@ class _Precise:
         rel = -2.0 * np.sum(pos * vel, axis=-1) / C_LIGHT**2
         valid = ok & ok_hi & ok_lo & np.isfinite(clk)
         return pos, vel, clk + rel, valid, ok & ok_hi & ok_lo
+
+
+class SatStates(types.SimpleNamespace):
+    """What :func:`satellite_states` returns: ``t_tx`` transmission time (s of the query's
+    week), ``pos_e``, ``vel_e`` (n, 3) ECEF at ``t_tx`` (not rotated for the flight time),
+    ``clk_s`` the clock with the relativistic term and no group delay, ``drift`` (s/s),
+    ``valid``, ``orbit_ok`` (a precise orbit but maybe no clock), ``rows`` the broadcast record
+    per satellite (None without a navigation file)."""
+
+
+#: half the interval of the central difference that gives a precise clock's drift, s (the
+#: clock files' 30 s records, linear between them)
+_PRECISE_DRIFT_H_S = 15.0
+
+
+def satellite_states(nav, prec, names, codes, t_sv, week, prefer_fnav: bool = False) -> SatStates:
+    """The satellite states at transmission for the pseudoranges of ``names`` (n,) (their
+    :func:`~micronav.gnss.signals.sv_code` ``codes``) whose satellite clocks read ``t_sv`` (s of
+    GPS ``week``): ``t_tx = t_sv - dt_sv(t_sv)`` and the state there from the precise products
+    ``prec`` (:class:`Precise`; the broadcast records ``rows`` still looked up for the group
+    delays) or the broadcast ``nav`` (module doc, step 2; also what ``micronav process``
+    forms its multi-GNSS observations with, :mod:`micronav.processing.gnss_multi`)."""
+    if prec is not None:
+        c0 = prec.clock_s(codes, t_sv, week)
+        t_tx = t_sv - np.nan_to_num(c0)
+        pos, vel, clk, good, orbit_ok = prec.state(codes, t_tx, week)
+        h = _PRECISE_DRIFT_H_S
+        drift = (prec.clock_s(codes, t_tx + h, week) - prec.clock_s(codes, t_tx - h, week)) / (2.0 * h)
+        rows = None
+        if nav is not None:
+            _, rows = nav.sat_state(names, t_tx, week, prefer_fnav)
+        return SatStates(t_tx=t_tx, pos_e=pos, vel_e=vel, clk_s=clk, drift=drift, valid=good, orbit_ok=orbit_ok,
+                         rows=rows)
+    st0, _ = nav.sat_state(names, t_sv, week, prefer_fnav)
+    t_tx = t_sv - np.nan_to_num(st0.clk_s)
+    st, rows = nav.sat_state(names, t_tx, week, prefer_fnav)
+    return SatStates(t_tx=t_tx, pos_e=st.pos_e, vel_e=st.vel_e, clk_s=st.clk_s, drift=st.clk_drift, valid=st.valid,
+                     orbit_ok=st.valid, rows=rows)
 
 
 def _design(los, sys_idx, present):
@@ -412,7 +450,7 @@ def solve_spp_multi(
     sv = np.array(sig.sv)
     sysl = np.array([s[0] for s in sv])
     sys_used = "".join(s for s in _CLOCK_ORDER if s in set(sysl))
-    prec = _Precise(orbit, clock) if orbit is not None else None
+    prec = Precise(orbit, clock) if orbit is not None else None
     codes_int = np.array([sv_code(s) for s in sv], dtype=np.int64)
     omega = np.array([OMEGA_E[s] for s in sysl])
     # Klobuchar (an L1 delay) on each signal: (f_L1 / f)^2 on the first band; none on IF
@@ -436,21 +474,10 @@ def solve_spp_multi(
         ok = np.isfinite(sig.pr_m[k])
         names, pr, cint, sl = sv[ok], sig.pr_m[k, ok], codes_int[ok], sysl[ok]
         t_sv = sow - pr / C_LIGHT
-        lost_clock = np.zeros(len(names), dtype=bool)
-        if prec is not None:
-            c0 = prec.clock_s(cint, t_sv, w)
-            t_tx = t_sv - np.nan_to_num(c0)
-            sat_pos, _, sat_clk, good, orbit_ok = prec.state(cint, t_tx, w)
-            lost_clock = orbit_ok & ~good
-            rows = None
-            if nav is not None:
-                _, rows = nav.sat_state(names, t_tx, w, prefer_fnav)
-        else:
-            st0, _ = nav.sat_state(names, t_sv, w, prefer_fnav)
-            t_tx = t_sv - np.nan_to_num(st0.clk_s)
-            st, rows = nav.sat_state(names, t_tx, w, prefer_fnav)
-            sat_pos, sat_clk, good = st.pos_e, st.clk_s, st.valid
-        tgd = _group_delays(nav, names, rows, sl, sig, ok, prec is not None)
+        sat = satellite_states(nav, prec, names, cint, t_sv, w, prefer_fnav)
+        sat_pos, sat_clk, good, rows = sat.pos_e, sat.clk_s, sat.valid, sat.rows
+        lost_clock = sat.orbit_ok & ~good
+        tgd = group_delays(nav, names, rows, sl, sig, ok, prec is not None)
         names, pr, sat_pos, sl = names[good], pr[good], sat_pos[good], sl[good]
         sat_clk = sat_clk[good] - tgd[good]
         sys_idx = np.array([sys_used.index(s) for s in sl], dtype=np.int64)
@@ -496,7 +523,7 @@ def solve_spp_multi(
     )
 
 
-def _group_delays(nav, names, rows, sl, sig: Signals, ok, precise: bool):
+def group_delays(nav, names, rows, sl, sig: Signals, ok, precise: bool):
     """T (s) of each satellite's pseudorange or combination: ``a1 T(b1) + a2 T(b2)`` against
     the broadcast clock; against precise clocks the same minus that of the products'
     reference pair (module doc, step 3). 0 where the records do not say (GLONASS, or no

@@ -121,6 +121,27 @@ class GnssSection(_Section):
     gf_slip_m: float = Field(0.05, gt=0.0, le=10.0)
     gate_nsigma: float = Field(5.0, gt=0.0, le=1e6)
     spp_mask_deg: float = Field(10.0, ge=0.0, lt=90.0)
+    systems: str = Field("G", description="the systems whose satellites the filter uses, letters of GRECJ "
+                         "(G GPS, R GLONASS, E Galileo, C BeiDou, J QZSS): one inter-system-bias state per system "
+                         "beyond the first (docs/real-data.md)")
+    iono_free: bool = Field(False, description="the ionosphere-free combination of each system's two bands "
+                            "(code and carrier) instead of its first band")
+
+    @field_validator("systems")
+    @classmethod
+    def _systems(cls, v):
+        from micronav.gnss.spp_multi import parse_systems
+
+        try:
+            return parse_systems(v)
+        except ValueError:
+            raise ValueError(f"{v!r}: expected letters of GRECJ (G GPS, R GLONASS, E Galileo, C BeiDou, J QZSS)") \
+                from None
+
+    @property
+    def multi(self) -> bool:
+        """Whether the multi-GNSS path forms the observations (processing/gnss_multi.py)."""
+        return self.systems != "G" or self.iono_free
 
 
 class RadarSection(_Section):

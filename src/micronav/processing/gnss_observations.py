@@ -246,23 +246,8 @@ def form_observations(obs: ObsData, src: SatelliteSource, rx_pos_e, week0: int,
     L1 = np.asarray(obs.get("L1"), dtype=float)
     lli1 = np.asarray(obs.lli["L1"], dtype=np.int64) if "L1" in obs.lli else np.zeros((M, P), dtype=np.int64)
     D = np.r_[np.nan, np.diff(t)]
-    nominal = float(np.median(np.diff(t))) if M > 1 else np.nan
-    cont = np.zeros((M, P), dtype=bool)
-    if M > 1:
-        cont[1:] = np.isfinite(L1[1:]) & np.isfinite(L1[:-1]) & ((lli1[1:] & 1) == 0)
-        cont[1:] &= (D[1:] <= 1.5 * nominal + 1e-6)[:, None]
-        if "L2" in obs.obs:
-            L2 = np.asarray(obs.get("L2"), dtype=float)
-            gf = LAMBDA_L1 * L1 - LAMBDA_L2 * L2
-            d1 = gf[1:] - gf[:-1]  # the ionosphere's change over the epoch, plus any slip
-            # against the previous epoch's change where there is one (the ionosphere's trend
-            # over 30 s reaches several cm near noon: the second difference removes it)
-            jump = np.abs(d1)
-            jump[1:] = np.where(np.isfinite(d1[:-1]), np.abs(d1[1:] - d1[:-1]), jump[1:])
-            cont[1:] &= ~(np.isfinite(jump) & (jump > options.gf_slip_m))
-    lock = np.zeros((M, P), dtype=np.int64)
-    for k in range(1, M):
-        lock[k] = np.where(cont[k], lock[k - 1] + 1, 0)
+    gf = LAMBDA_L1 * L1 - LAMBDA_L2 * np.asarray(obs.get("L2"), dtype=float) if "L2" in obs.obs else None
+    cont, lock = carrier_continuity(t, L1, lli1, gf, options.gf_slip_m)
     prr = np.full((M, P), np.nan)
     sig_prr = np.full((M, P), np.nan)
     if options.rate_source == "carrier":
@@ -290,6 +275,46 @@ def form_observations(obs: ObsData, src: SatelliteSource, rx_pos_e, week0: int,
         prr = -LAMBDA_L1 * d1
         sig_prr = np.where(np.isfinite(d1), options.sigma_doppler_mps, np.nan)
 
+    phase = np.where(np.isfinite(L1), L1, np.nan)
+    cn0 = np.asarray(obs.get("S1"), dtype=float)
+    cn0 = np.where((cn0 > 10.0) & (cn0 < 70.0), cn0, np.nan)  # dB-Hz; RINEX 2 receivers may write other units
+    sig_pr = np.where(np.isfinite(cn0), dll_sigma_m(cn0, options.dll_bandwidth_hz, options.dll_spacing_chips),
+                      options.sigma_pr_m)
+    return pack_observations(t, ok, prn_file, sat_pos, sat_vel, clk, drift, iono, tropo, el, pr, prr, phase, cn0,
+                             sig_pr, sig_prr, lock)
+
+
+def carrier_continuity(t, phase, lli, gf, gf_slip_m: float):
+    """``(cont, lock)`` (M, P): whether the carrier ``phase`` (M, P) is continuous from the
+    previous epoch (both epochs have it, no loss-of-lock bit 0 in ``lli``, no gap over 1.5
+    nominal intervals, the geometry-free ``gf`` (m; None: one frequency) not jumping by more
+    than ``gf_slip_m``) and the lock count (module docstring, "carrier continuity")."""
+    M, P = phase.shape
+    D = np.r_[np.nan, np.diff(t)]
+    nominal = float(np.median(np.diff(t))) if M > 1 else np.nan
+    cont = np.zeros((M, P), dtype=bool)
+    if M > 1:
+        cont[1:] = np.isfinite(phase[1:]) & np.isfinite(phase[:-1]) & ((lli[1:] & 1) == 0)
+        cont[1:] &= (D[1:] <= 1.5 * nominal + 1e-6)[:, None]
+        if gf is not None:
+            d1 = gf[1:] - gf[:-1]  # the ionosphere's change over the epoch, plus any slip
+            # against the previous epoch's change where there is one (the ionosphere's trend
+            # over 30 s reaches several cm near noon: the second difference removes it)
+            jump = np.abs(d1)
+            jump[1:] = np.where(np.isfinite(d1[:-1]), np.abs(d1[1:] - d1[:-1]), jump[1:])
+            cont[1:] &= ~(np.isfinite(jump) & (jump > gf_slip_m))
+    lock = np.zeros((M, P), dtype=np.int64)
+    for k in range(1, M):
+        lock[k] = np.where(cont[k], lock[k - 1] + 1, 0)
+    return cont, lock
+
+
+def pack_observations(t, ok, prn_file, sat_pos, sat_vel, clk, drift, iono, tropo, el, pr, prr, phase, cn0, sig_pr,
+                      sig_prr, lock) -> GnssObservations:
+    """The per-satellite arrays (M, P) (``sat_pos``, ``sat_vel`` (M, P, 3)) of the usable
+    measurements ``ok`` on receiver channels (:func:`assign_channels`) as
+    :class:`GnssObservations`; ``prn_file`` (P,) the satellites' PRN codes."""
+    M = len(t)
     ch, S = assign_channels(ok)
     rows = np.nonzero(ch >= 0)
     k_i, p_i = rows
@@ -301,12 +326,7 @@ def form_observations(obs: ObsData, src: SatelliteSource, rx_pos_e, week0: int,
         return out
 
     prn_out = np.full((M, S), -1, dtype=np.int64)
-    prn_out[k_i, c_i] = prn_file[p_i]
-    phase = np.where(np.isfinite(L1), L1, np.nan)
-    cn0 = np.asarray(obs.get("S1"), dtype=float)
-    cn0 = np.where((cn0 > 10.0) & (cn0 < 70.0), cn0, np.nan)  # dB-Hz; RINEX 2 receivers may write other units
-    sig_pr = np.where(np.isfinite(cn0), dll_sigma_m(cn0, options.dll_bandwidth_hz, options.dll_spacing_chips),
-                      options.sigma_pr_m)
+    prn_out[k_i, c_i] = np.asarray(prn_file, dtype=np.int64)[p_i]
     prr_ok = np.where(ok, prr, np.nan)
     has_phase = np.isfinite(phase) & ok
     mode = np.where(has_phase.any(axis=1), 0, np.where(ok.any(axis=1), 1, 2)).astype(np.int64)

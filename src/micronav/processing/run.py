@@ -184,8 +184,12 @@ def _spp_track(obs, src: SatelliteSource, t_obs, t_from, mask_rad):
     step = max(1, int(round(_SPP_STEP_S / max(float(np.median(np.diff(t_obs))) if M > 1 else 1.0, 1e-3))))
     k_start = int(np.searchsorted(t_obs, t_from - 1e-6))
     idx = np.unique(np.r_[np.arange(0, M, step), np.arange(k_start, min(M, k_start + 5))])
-    sub = _take_epochs(obs, idx)
-    r = spp_mod.solve_spp(sub, src.eph, mask_rad)
+    if isinstance(src, SatelliteSource):
+        r = spp_mod.solve_spp(_take_epochs(obs, idx), src.eph, mask_rad)
+    else:  # the multi-GNSS inputs: the SPP of the same systems, signals and products
+        from micronav.processing.gnss_multi import spp_multi_track
+
+        r = spp_multi_track(src, idx, mask_rad)
     good = np.isin(r.flag, ("ok", "poor_geometry")) & np.isfinite(r.pos_e).all(axis=1)
     if not good.any():
         raise ProcessError(f"{obs.path}: no epoch with a single-point solution (fewer than 4 satellites with ephemerides?)")
@@ -282,14 +286,21 @@ def prepare(imu_path, imu_format: str, obs_path, nav_path, *, sp3_path=None, clk
     if progress:
         for line in imu_fault_lines(log, imu_path):
             print(line, file=sys.stderr, flush=True)
-    obs, src = _read_gnss(obs_path, nav_path, sp3_path, clk_path)
+    if cfg.gnss.multi:  # [gnss] systems / iono_free: the multi-GNSS observations (processing/gnss_multi.py)
+        from micronav.processing import gnss_multi
+
+        src = gnss_multi.read_multi(obs_path, nav_path, sp3_path, clk_path, cfg.gnss.systems, cfg.gnss.iono_free)
+        obs = src.obs
+    else:
+        obs, src = _read_gnss(obs_path, nav_path, sp3_path, clk_path)
     week0 = int(obs.week[0])
     from micronav.processing.gnss_observations import epoch_times
 
     t_obs = epoch_times(obs, week0)
     off = _imu_time_base(np.asarray(log.imu.t, dtype=float), week0, t_obs, str(imu_path))
     imu = ImuSamples(np.asarray(log.imu.t, dtype=float) + off, log.imu.dtheta_b, log.imu.dvel_b)
-    _say(progress, t_start, f"RINEX {obs_path}: {len(obs)} epochs, {len(obs.prn)} GPS satellites")
+    _say(progress, t_start, f"RINEX {obs_path}: {len(obs)} epochs, " + (f"{len(obs.prn)} GPS satellites"
+         if not cfg.gnss.multi else f"systems {cfg.gnss.systems}{' ionosphere-free' if cfg.gnss.iono_free else ''}"))
     mask = cfg.gnss.spp_mask_deg * DEG
     track, clock_track, pos0, clock0, spp_info = _spp_track(obs, src, t_obs, float(imu.t[0]), mask)
     _say(progress, t_start, f"SPP: {spp_info['epochs_with_solution']} of {spp_info['epochs_solved']} epochs solved")
@@ -298,7 +309,10 @@ def prepare(imu_path, imu_format: str, obs_path, nav_path, *, sp3_path=None, clk
                            sigma_phase_m=g.phase_sigma_m, sigma_doppler_mps=g.doppler_sigma_mps, gf_slip_m=g.gf_slip_m,
                            iono_free_rate=g.iono_free_rate, dll_bandwidth_hz=g.dll_bandwidth_hz,
                            dll_spacing_chips=g.dll_spacing_chips, time_tags=g.time_tags)
-    gnss = form_observations(obs, src, track, week0, opts, rx_clock_m=clock_track)
+    if cfg.gnss.multi:
+        gnss = gnss_multi.form_observations_multi(src, track, week0, opts, rx_clock_m=clock_track)
+    else:
+        gnss = form_observations(obs, src, track, week0, opts, rx_clock_m=clock_track)
     inside = (gnss.t >= imu.t[0] - 1e-6) & (gnss.t <= imu.t[-1] + 1e-6)
     gnss = _epochs(gnss, np.flatnonzero(inside))
     _say(progress, t_start, f"GNSS measurements: {len(gnss.t)} epochs in the IMU span, {gnss.prn.shape[1]} channels")
