@@ -92,7 +92,7 @@ def read_multi(obs_path, nav_path, sp3_path, clk_path, systems: str, iono_free: 
     if missing:
         raise ProcessInputError(f"{obs_path}: no {' '.join(SYSTEM_NAMES[s] + ' (' + s + ')' for s in missing)} "
                                 f"observations ([gnss] systems = {systems!r}; the file has "
-                                f"{' '.join(obs.systems) or 'no system'})")
+                                f"{' '.join(s for s in SM.SUPPORTED if s in obs.systems) or 'no system'})")
     nav = MultiBroadcast([read_nav(p) for p in (nav_path if isinstance(nav_path, (list, tuple)) else [nav_path])])
     orbit = clock = None
     if sp3_path is not None:
