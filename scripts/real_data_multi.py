@@ -34,15 +34,38 @@ SP3, CLK = D / "COD0MGXFIN_20211180000_01D_05M_ORB.SP3", D / "COD0MGXFIN_2021118
 MONUMENT_GEO = (37.416517 * DEG, -122.204262 * DEG, 63.6962 + 0.008)
 #: the clock file begins at 19:30:00; the first epoch whose transmissions it covers is 19:30:30
 T0_SOW = 3 * 86400.0 + 19.5 * 3600.0 + 30.0
-#: (label, [gnss] lines, precise products)
+#: (label, [gnss] systems, iono_free, precise products)
 RUNS = (
-    ("GPS L1 C/A, broadcast", "", False),
-    ("GPS L1 C/A, precise", "", True),
-    ("GPS L1/L2 ionosphere-free, broadcast", "systems = 'G'\niono_free = true\n", False),
-    ("GPS L1/L2 ionosphere-free, precise", "systems = 'G'\niono_free = true\n", True),
-    ("GPS + GLONASS + Galileo L1, precise", "systems = 'GRE'\n", True),
-    ("GPS + GLONASS + Galileo ionosphere-free, precise", "systems = 'GRE'\niono_free = true\n", True),
+    ("GPS L1 C/A, broadcast", "G", False, False),
+    ("GPS L1 C/A, precise", "G", False, True),
+    ("GPS L1/L2 ionosphere-free, broadcast", "G", True, False),
+    ("GPS L1/L2 ionosphere-free, precise", "G", True, True),
+    ("GPS + GLONASS + Galileo L1, precise", "GRE", False, True),
+    ("GPS + GLONASS + Galileo ionosphere-free, precise", "GRE", True, True),
 )
+
+
+def gnss_lines(systems: str, iono_free: bool) -> str:
+    return f"systems = '{systems}'\niono_free = {'true' if iono_free else 'false'}\n"
+
+
+def spp_errors(systems: str, iono_free: bool, precise: bool, t_from_sow: float, t_to_sow: float):
+    """Mean and RMS (north, up, east) of the multi-GNSS SPP (the same signals and products,
+    10 deg mask, 'ok' epochs) against the monument over [t_from, t_to] (s of week)."""
+    from micronav.gnss import precise as P
+    from micronav.gnss import spp_multi as SM
+    from micronav.gnss.broadcast import MultiBroadcast
+
+    obs = rinex.read_obs_mixed(OBS)
+    orbit = P.read_sp3(SP3, systems) if precise else None
+    clock = P.read_rinex_clock(CLK, systems) if precise else None
+    r = SM.solve_spp_multi(obs, MultiBroadcast(rinex.read_nav(NAV)), systems=systems, iono_free=iono_free,
+                           orbit=orbit, clock=clock, mask_rad=10.0 * DEG)
+    ref = earth.geodetic_to_ecef(*MONUMENT_GEO)
+    C = earth.C_n_e(*earth.ecef_to_geodetic(ref)[:2])
+    ok = (r.flag == "ok") & (r.sow >= t_from_sow - 1e-6) & (r.sow <= t_to_sow + 1e-6)
+    d = (r.pos_e[ok] - ref) @ C.T
+    return d.mean(axis=0), np.sqrt(np.mean(d**2, axis=0)), int(ok.sum())
 
 
 def slac_run(work: Path, gnss_lines: str, precise: bool, duration_s: float, align_s: float,
@@ -79,12 +102,16 @@ def main(argv=None) -> int:
     assert abs(float(obs.sow[0]) - (T0_SOW - 1830.0)) < 1.0, obs.sow[0]
     neu = lambda v, s=1.0: " / ".join(f"{x * s:+.2f}" for x in (v[2], v[0], v[1]))  # noqa: E731  E / N / U
     print(f"SLAC {a.duration:g} s from 19:30:30, errors after the {a.align:g} s alignment, E / N / U")
-    for label, lines, precise in RUNS:
+    print("| solution | epochs | pseudoranges per epoch | filter mean E / N / U (m) | filter RMS | SPP mean | "
+          "SPP RMS (epochs) | velocity RMS E / N / U (mm/s) | ISB (m) |")
+    for label, systems, iono_free, precise in RUNS:
         with tempfile.TemporaryDirectory() as d:
-            f = slac_run(Path(d), lines, precise, a.duration, a.align)
+            f = slac_run(Path(d), gnss_lines(systems, iono_free), precise, a.duration, a.align)
+        sm, sr, sn = spp_errors(systems, iono_free, precise, T0_SOW + a.align, T0_SOW + a.duration)
+        names = {1: "R", 2: "E", 3: "C", 4: "J"}
         print(f"| {label} | {f['epochs']} | {f['pr_used']:.1f} | {neu(f['mean_m'])} | {neu(f['rms_m'])} | "
-              f"{neu(f['vel_rms_mps'], 1e3)} | {' '.join(f'{k}:{v:.2f}' for k, v in f['isb_m'].items())} | "
-              f"{f['events']}")
+              f"{neu(sm)} | {neu(sr)} ({sn}) | {neu(f['vel_rms_mps'], 1e3)} | "
+              f"{' '.join(f'{names[k]} {v:.2f}' for k, v in f['isb_m'].items())} | {f['events']}", flush=True)
     return 0
 
 

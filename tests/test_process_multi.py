@@ -87,7 +87,7 @@ def test_slac_gps_glonass_galileo_ionosphere_free_through_the_whole_filter(tmp_p
     filter's height is ~-2 m below it), velocity RMS under 5 mm/s per axis, the two
     inter-system biases where the SPP puts them (GLONASS 8.6 m, Galileo 6.8 m,
     docs/real-data.md), GPS's clock the reference."""
-    f = RDM.slac_run(tmp_path, "systems = 'GRE'\niono_free = true\n", True, 900.0, 300.0)
+    f = RDM.slac_run(tmp_path, RDM.gnss_lines("GRE", True), True, 900.0, 300.0)
     assert f["result"].isb_systems == (1, 2)
     assert np.all(np.abs(f["mean_m"]) < 1.0), f["mean_m"]
     assert np.all(f["vel_rms_mps"] < 5e-3), f["vel_rms_mps"]
