@@ -52,6 +52,8 @@ SLOW: tuple[str, ...] = (
     # the whole 1 h main run, twice (module fixture, 10 s)
     "tests/test_memory.py::test_main_run_without_its_observations_and_truth_gives_the_same_summary",
     "tests/test_memory.py::test_attitude_at_some_samples_equals_the_whole_attitude",
+    # SLAC's GPS + GLONASS + Galileo ionosphere-free recording through the whole filter (10 s)
+    "tests/test_process_multi.py::test_slac_gps_glonass_galileo_ionosphere_free_through_the_whole_filter",
     # the fused main-filter loop against the Python loop, one fault case each (~1 s each);
     # the clean case stays in the quick tier (QUICK below)
     "tests/test_main_filter_fused.py::test_fused_loop_is_bit_identical_to_the_python_loop*",

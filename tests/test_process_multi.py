@@ -80,7 +80,6 @@ def mixed_pos():
     return earth.geodetic_to_ecef(*RDM.MONUMENT_GEO)
 
 
-@pytest.mark.slow
 def test_slac_gps_glonass_galileo_ionosphere_free_through_the_whole_filter(tmp_path):
     """SLAC, 19:30:30 + 900 s, GPS + GLONASS + Galileo ionosphere-free with the MGEX orbits and
     clocks, the static IMU log at the monument: mean error under 1 m per axis (the GPS L1
