@@ -118,13 +118,11 @@ def read_multi(obs_path, nav_path, sp3_path, clk_path, systems: str, iono_free: 
     return MultiSource(obs, nav, orbit, clock, systems, bool(iono_free))
 
 
-def spp_multi_track(src: MultiSource, idx, mask_rad: float):
-    """:func:`~micronav.gnss.spp_multi.solve_spp_multi` at the epochs ``idx`` with the same
-    systems, signals and products as the filter's observations."""
-    from micronav.processing.run import _take_epochs
-
-    return SM.solve_spp_multi(_take_epochs(src.obs, idx), src.nav, systems=src.systems, iono_free=src.iono_free,
-                              orbit=src.orbit, clock=src.clock, mask_rad=mask_rad)
+def spp_multi_track(src: MultiSource, obs, mask_rad: float):
+    """:func:`~micronav.gnss.spp_multi.solve_spp_multi` of ``obs`` (epochs of ``src.obs``) with
+    the same systems, signals and products as the filter's observations."""
+    return SM.solve_spp_multi(obs, src.nav, systems=src.systems, iono_free=src.iono_free, orbit=src.orbit,
+                              clock=src.clock, mask_rad=mask_rad)
 
 
 def _signal_obs(obs, sig, kind: str):

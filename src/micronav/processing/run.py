@@ -189,7 +189,7 @@ def _spp_track(obs, src: SatelliteSource, t_obs, t_from, mask_rad):
     else:  # the multi-GNSS inputs: the SPP of the same systems, signals and products
         from micronav.processing.gnss_multi import spp_multi_track
 
-        r = spp_multi_track(src, idx, mask_rad)
+        r = spp_multi_track(src, _take_epochs(obs, idx), mask_rad)
     good = np.isin(r.flag, ("ok", "poor_geometry")) & np.isfinite(r.pos_e).all(axis=1)
     if not good.any():
         raise ProcessError(f"{obs.path}: no epoch with a single-point solution (fewer than 4 satellites with ephemerides?)")
