@@ -16,7 +16,9 @@ State (estimated minus true, :data:`LAYOUT`, 19 core states)::
     clock_bias_prev (1) the clock bias at the previous GNSS epoch (a delayed copy), m
     alt_bias (1) altimeter systematic error, m
 
-followed by ``range_bias_slots`` per-channel pseudorange-bias states (m, keyed by PRN: a
+followed by ``range_bias_slots`` per-channel pseudorange-bias states (then, with satellites of
+several systems, one inter-system-bias state per system beyond the reference clock:
+docs/model.md (M-77)-(M-79), :func:`.driver.inter_system_biases`) (m, keyed by PRN: a
 slot is taken when a satellite appears and freed ``range_bias_retention_s`` after it was
 last tracked), each a first-order Gauss-Markov process with an elevation-dependent sigma:
 the slowly varying range errors the receiver does not correct (residual ionosphere,

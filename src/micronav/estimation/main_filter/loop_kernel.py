@@ -11,7 +11,8 @@ quarantine or re-admit, a range-bias slot to assign or retire, the clock to init
 gravity gradient to refresh, several receiver epochs or an altimeter sample without a grid
 terrain at one node, a sample of a registered scalar model, a non-finite correction to undo. Python then runs that node through
 the ordinary per-node code (``MainFilter.correct`` and friends) and calls the kernel again
-from the next node. Every arithmetic operation is the one the Python path performs, in the
+from the next node (with inter-system-bias states, several GNSS systems, the driver walks
+the nodes in Python instead: :func:`~.driver.walk_nodes`). Every arithmetic operation is the one the Python path performs, in the
 same order, so both paths give bit-identical results (``tests/test_main_filter_fused.py``).
 
 State crosses the boundary in small arrays (the filter's own arrays are updated in place):
