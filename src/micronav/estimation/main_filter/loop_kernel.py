@@ -11,7 +11,8 @@ quarantine or re-admit, a range-bias slot to assign or retire, the clock to init
 gravity gradient to refresh, several receiver epochs or an altimeter sample without a grid
 terrain at one node, a sample of a registered scalar model, a non-finite correction to undo. Python then runs that node through
 the ordinary per-node code (``MainFilter.correct`` and friends) and calls the kernel again
-from the next node. Every arithmetic operation is the one the Python path performs, in the
+from the next node (with inter-system-bias states, several GNSS systems, the driver walks
+the nodes in Python instead: :func:`~.driver.walk_nodes`). Every arithmetic operation is the one the Python path performs, in the
 same order, so both paths give bit-identical results (``tests/test_main_filter_fused.py``).
 
 State crosses the boundary in small arrays (the filter's own arrays are updated in place):
@@ -299,7 +300,7 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, ev_sc, nodes, imu_t,
                 pos, vel, C, omega, sc, rb, P, dx, True, dt_ctx, interval, t, t - fs[FS_T], lever_gnss, omega_e,
                 c_light, cols, n0, prn, g_sp[k], g_sv[k], g_clk[k], g_drift[k], g_iono[k], g_tropo[k], g_el[k],
                 g_pr[k], g_prr[k], g_spr[k], g_sprr[k], g_phase[k], g_lock[k], pp, pph, pl, prev_valid, slot_ch,
-                slot_sigma2, slot_seen, bias_sigma, bias_iono, quar, a_h, a_lat, a_lon, a_ter, a_meas, a_sig,
+                no_slot, slot_sigma2, slot_seen, bias_sigma, bias_iono, quar, a_h, a_lat, a_lon, a_ter, a_meas, a_sig,
                 lever_e, alt_floor, pr_floor, prr_floor, scaling != 0, mask, mean_rate != 0, use_rates != 0, gate2,
                 min_sat, mon_on, chi2_tab, w_thr, max_excl, cusum_k, cusum_h, bias_zthr, g_pos, g_neg, pr_infl,
                 flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, no_sc_y, no_sc_H, no_sc_y, no_sc_flag, st,
