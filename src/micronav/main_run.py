@@ -8,6 +8,8 @@ the estimation side sees nothing but them.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import sys
 from dataclasses import dataclass
 
@@ -88,9 +90,15 @@ def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec,
         spec, lever_gnss_b=tuple(lever_gnss_b), pr_floor_m=m.pr_floor_m, prr_floor_mps=m.prr_floor_mps,
         gate_nsigma=m.gate_nsigma, elevation_mask_rad=g.mask_deg * DEG,
     )
+    dem = sensors.dem  # the installation's DEM (world.terrain_dem), else the surveyed flat height
+    if dem is None:
+        terrain = TerrainGrid.constant(scn.altimeter.terrain_height_m)
+    else:
+        terrain = TerrainGrid(dem.lat0, dem.lon0, dem.dlat, dem.dlon, dem.height_m)
+        # the DEM's stated accuracy joins the altimeter's floor (what its specification says)
+        cfg = dataclasses.replace(cfg, alt_floor_m=math.hypot(cfg.alt_floor_m, dem.stated_sigma_m))
     result = run_main_filter(measured, obs, alt, nav0, initial_covariance(cfg, P0), cfg,
-                             handover_times=[s.t0 for s in sessions],
-                             terrain=TerrainGrid.constant(scn.altimeter.terrain_height_m))
+                             handover_times=[s.t0 for s in sessions], terrain=terrain)
     # --- errors against the truth at the filter nodes
     k = np.searchsorted(truth.t, result.t - 1e-9)
     C_n_e = earth.C_n_e(truth.lat[k], truth.lon[k])

@@ -236,6 +236,21 @@ class WorldConfig(_Section):
     turbulence_sigma_mps: float | None = Field(None, gt=0.0, le=10.0, description="rms gust per axis (default: the "
                                                "intensity's at flight.h_m)")
     turbulence_max_frequency_hz: float = Field(3.0, gt=0.1, le=10.0, description="highest response component")
+    # terrain with relief (a fractional-Brownian surface) and the installation's DEM of it
+    terrain_dem: bool = False
+    terrain_rms_m: float = Field(50.0, ge=0.0, le=2000.0, description="RMS relief about altimeter.terrain_height_m")
+    terrain_hurst: float = Field(0.8, gt=0.0, le=1.0, description="Hurst exponent of the relief")
+    terrain_outer_scale_m: float = Field(20000.0, ge=500.0, le=1e6, description="beyond it the relief stops growing")
+    terrain_spacing_m: float = Field(45.0, ge=5.0, le=1000.0, description="of the true ground's grid")
+    dem_spacing_arcsec: float = Field(3.0, gt=0.1, le=60.0, description="SRTM's 3 arc-seconds")
+    dem_error_long_m: float = Field(3.5, ge=0.0, le=100.0, description="correlated part, 1 sigma")
+    dem_error_correlation_m: float = Field(10000.0, ge=500.0, le=1e6)
+    dem_error_white_m: float = Field(2.5, ge=0.0, le=100.0, description="per node, 1 sigma")
+    dem_stated_le90_m: float = Field(16.0, gt=0.0, le=1000.0, description="the product's specification: what the "
+                                     "filter is told")
+    # the radar altimeter's beam: the leading edge of the echo is the nearest ground inside it
+    altimeter_footprint: bool = False
+    altimeter_beam_half_angle_deg: float = Field(20.0, gt=0.0, le=60.0, description="about the local vertical")
 
 
 #: the switches of :class:`WorldConfig`, one per error source, in the order of docs/world.md

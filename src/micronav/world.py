@@ -12,6 +12,7 @@ the worker, the number of workers or the order in which sessions run.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -24,6 +25,7 @@ from micronav.core.types import GnssObservations
 from micronav.core.units import DEG
 from micronav.gnss.constellation import NominalConstellation, default_broadcast
 from micronav.simulation import altimeter as alt_sim
+from micronav.simulation import dem as dem_sim
 from micronav.simulation import gravity_field as grav_sim
 from micronav.simulation import gnss_receiver as gnss_sim
 from micronav.simulation import gnss_products
@@ -55,6 +57,8 @@ class Stream(IntEnum):
     RADAR_NOISE = 8  #: the hard world: the radar's coloured noise over the flight
     TURBULENCE = 13  #: the hard world: the turbulence response's frequencies and amplitudes
     GNSS_PRODUCTS = 20  #: the errors of precise orbit and clock products (``gnss.products = 'precise'``)
+    TERRAIN = 22  #: the hard world: the true ground's relief
+    DEM = 23  #: the hard world: the errors of the installation's DEM
 
 
 def rng(seed: int, run: int, stream: Stream, *more: int) -> np.random.Generator:
@@ -265,7 +269,8 @@ class MainSensors:
     """What the main algorithm's receivers record over the flight: the GNSS observations,
     the radar altimeter's samples (None when the scenario has none), and the installation's
     facts the estimators may know (the GNSS antenna's lever arm from the IMU, body axes, m;
-    the receiver's elevation mask, rad; the terrain, here flat at a surveyed height);
+    the receiver's elevation mask, rad; the true terrain, flat at a surveyed height or, with
+    ``world.terrain_dem``, a relief, and then ``dem``, the installation's DEM of it);
     ``gnss_l2`` the L2 carrier phase and lock counts ``(phase_cyc, lock)`` on the channels of
     ``gnss`` when the receiver has L2 (``gnss.dual_frequency``), else None."""
 
@@ -273,9 +278,10 @@ class MainSensors:
     altimeter: tuple | None
     lever_gnss_b: np.ndarray
     mask_rad: float
-    terrain: FlatTerrain
+    terrain: object  # FlatTerrain, or dem.GridTerrain with world.terrain_dem (the truth: estimators read dem)
     gnss_l2: tuple | None = None
     gnss_truth: object | None = None  # GnssTruth, with simulate_main_sensors(..., gnss_truth=True)
+    dem: object | None = None  # dem.DemProduct: the installation's DEM (world.terrain_dem), else None
 
 
 def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_deg: float | None = None,
@@ -288,7 +294,7 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
     truth (``MainSensors.gnss_truth``, the same observations: e.g. its clock, for the time tags
     of a recording)."""
     g = scn.gnss
-    terrain = FlatTerrain(scn.altimeter.terrain_height_m)
+    terrain, dem = terrain_and_dem(scn, truth, run)
     lever_gnss_b = np.array(g.antenna_lever_m) - np.array(scn.geometry.imu_lever_m)
     ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_gnss_b)
     constellation = default_broadcast() if g.constellation == "broadcast" else NominalConstellation()
@@ -317,11 +323,45 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
     alt = None
     if scn.altimeter.enabled if altimeter is None else altimeter:
         a = scn.altimeter
+        w = scn.world
         acfg = alt_sim.AltimeterConfig(rate_hz=a.rate_hz, bias_m=a.bias_m, k_h=a.height_error_ppm * 1e-6,
-                                       k_v_s=a.speed_error_s, noise_m=a.noise_m)
+                                       k_v_s=a.speed_error_s, noise_m=a.noise_m,
+                                       beam_half_angle_rad=w.altimeter_beam_half_angle_deg * DEG
+                                       if w.altimeter_footprint else 0.0)
         alt = alt_sim.simulate_altimeter(truth.pos_e, truth.vel_e, truth.t, acfg, rng(scn.seed, run, Stream.ALTIMETER),
                                          terrain)
-    return MainSensors(obs, alt, lever_gnss_b, mask, terrain, l2, gtruth)
+    return MainSensors(obs, alt, lever_gnss_b, mask, terrain, l2, gtruth, dem)
+
+
+def terrain_and_dem(scn: scn_mod.Scenario, truth, run: int = 0):
+    """The true ground under the flight and the installation's DEM of it (docs/world.md,
+    ``terrain_dem``; (M-83), (M-84)): without the switch the flat terrain at the surveyed
+    ``altimeter.terrain_height_m`` and no DEM (the filter is told the same flat height). With
+    it a relief drawn over the flight's box (the footprint of the altimeter's beam and 5 km
+    added on every side) and the DEM over the same box."""
+    w = scn.world
+    if not w.terrain_dem:
+        return FlatTerrain(scn.altimeter.terrain_height_m), None
+    lat, lon, h = np.asarray(truth.lat), np.asarray(truth.lon), np.asarray(truth.h)
+    lat0, lon0 = 0.5 * (lat.min() + lat.max()), 0.5 * (lon.min() + lon.max())
+    m0, n0 = earth.radii_of_curvature(lat0)
+    margin_m = 5000.0 + float(h.max() - scn.altimeter.terrain_height_m) * math.tan(
+        min(w.altimeter_beam_half_angle_deg, 60.0) * DEG)
+    north = ((lat.min() - lat0) * m0 - margin_m, (lat.max() - lat0) * m0 + margin_m)
+    east_scale = n0 * math.cos(lat0)
+    east = ((lon.min() - lon0) * east_scale - margin_m, (lon.max() - lon0) * east_scale + margin_m)
+    ground = dem_sim.fractal_terrain(rng(scn.seed, run, Stream.TERRAIN), lat0, lon0, north, east,
+                                     spacing_m=w.terrain_spacing_m, mean_m=scn.altimeter.terrain_height_m,
+                                     rms_m=w.terrain_rms_m, hurst=w.terrain_hurst,
+                                     outer_scale_m=w.terrain_outer_scale_m)
+    m_in = (margin_m - 1000.0)
+    box_lat = (lat.min() - m_in / m0, lat.max() + m_in / m0)
+    box_lon = (lon.min() - m_in / east_scale, lon.max() + m_in / east_scale)
+    dem = dem_sim.dem_product(ground, rng(scn.seed, run, Stream.DEM), box_lat, box_lon,
+                              spacing_arcsec=w.dem_spacing_arcsec, error_white_m=w.dem_error_white_m,
+                              error_long_m=w.dem_error_long_m, error_correlation_m=w.dem_error_correlation_m,
+                              stated_le90_m=w.dem_stated_le90_m)
+    return ground, dem
 
 
 def initial_state(scn: scn_mod.Scenario, truth, run: int = 0):

@@ -14,9 +14,11 @@ systematic terms ``bias``, ``k_h``, ``k_v_s`` are the *values* of this run's err
 Where ``h_agl`` is outside ``[min_range_m, max_range_m]`` the output is NaN (no track).
 
 The altimeter's reported 1-sigma is the random part only (what the unit can state);
-the systematic terms are for the navigation filter to estimate. Slant-range effects of the
-beam over sloping terrain and attitude are not modelled (the measurement is along the
-local vertical).
+the systematic terms are for the navigation filter to estimate. With
+``beam_half_angle_rad > 0`` (the hard world's ``altimeter_footprint``) ``h_agl`` is the
+leading edge of the echo, the range to the nearest ground inside the beam ((M-85)); the beam
+stays about the local vertical (the aircraft's attitude does not tilt it: a stabilised or
+wide-beam antenna).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
 from micronav.core import earth
+from micronav.simulation.dem import leading_edge_range
 from micronav.simulation.gnss_errors import gauss_markov_unit
 from micronav.simulation.terrain import FlatTerrain, Terrain
 
@@ -59,6 +62,10 @@ class AltimeterConfig:
         Correlation time of the noise, s; 0 = white (default 0).
     min_range_m, max_range_m : float
         Tracking range of heights above terrain, m (default 0 to infinity).
+    beam_half_angle_rad : float
+        Half-angle of the beam about the local vertical, rad. 0 (default): the height above
+        the ground at nadir; > 0: the range to the nearest ground inside the beam, the
+        leading edge of the echo (:func:`micronav.simulation.dem.leading_edge_range`, (M-85)).
     """
 
     rate_hz: float = 20.0
@@ -70,10 +77,13 @@ class AltimeterConfig:
     noise_tau_s: float = 0.0
     min_range_m: float = 0.0
     max_range_m: float = math.inf
+    beam_half_angle_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
             raise ValueError(f"altimeter.rate_hz must be > 0 Hz, got {self.rate_hz!r}")
+        if not (0.0 <= self.beam_half_angle_rad < math.pi / 2):
+            raise ValueError(f"altimeter.beam_half_angle_rad must be in [0, pi/2) rad, got {self.beam_half_angle_rad!r}")
         for key in ("bias_m", "k_h", "k_v_s"):
             if not math.isfinite(getattr(self, key)):
                 raise ValueError(f"altimeter.{key} must be finite, got {getattr(self, key)!r}")
@@ -151,7 +161,11 @@ def simulate_altimeter(
     p = spline(t_out)
     v = spline.derivative()(t_out)
     lat, lon, h = earth.ecef_to_geodetic(p)
-    h_agl = h - terrain.height(lat, lon)
+    if config.beam_half_angle_rad > 0.0:
+        # the leading edge of the echo: the nearest ground inside the beam (M-85)
+        h_agl = leading_edge_range(lat, lon, h, terrain, config.beam_half_angle_rad)
+    else:
+        h_agl = h - terrain.height(lat, lon)
     vel_n = np.einsum("kij,kj->ki", earth.C_n_e(lat, lon), v)
     v_ground = np.hypot(vel_n[:, 0], vel_n[:, 2])
     sigma = np.sqrt(config.noise_m**2 + (config.noise_rel * h_agl) ** 2)
