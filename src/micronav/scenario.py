@@ -9,6 +9,7 @@ and are converted to SI exactly once by :meth:`Scenario.si`. Built-in scenarios 
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from collections.abc import Iterable
 from importlib import resources
@@ -236,6 +237,45 @@ class WorldConfig(_Section):
     turbulence_sigma_mps: float | None = Field(None, gt=0.0, le=10.0, description="rms gust per axis (default: the "
                                                "intensity's at flight.h_m)")
     turbulence_max_frequency_hz: float = Field(3.0, gt=0.1, le=10.0, description="highest response component")
+    # the GNSS antenna on the aircraft (simulation/gnss_antenna.py, docs/model.md (M-67)-(M-71))
+    gnss_antenna_attitude: bool = False
+    gnss_antenna_mask_deg: float = Field(0.0, ge=-30.0, le=30.0, description="antenna elevation below which the "
+                                         "fuselage shadows")
+    gnss_wing_azimuth_deg: tuple[float, float] = Field((50.0, 130.0), description="|body azimuth| range of the wings")
+    gnss_wing_elevation_deg: float = Field(5.0, ge=-30.0, le=45.0, description="antenna elevation of the wing's edge")
+    gnss_shadow_db: float = Field(30.0, ge=0.0, le=80.0, description="attenuation in the shadow")
+    gnss_phase_windup: bool = False
+    gnss_antenna_pcv: bool = False
+    gnss_antenna_pco_m: tuple[float, float, float] = Field((0.0, 0.05, 0.0), description="L1 phase centre from the "
+                                                           "surveyed reference point, body axes")
+    gnss_antenna_pcv_scale: float = Field(1.0, ge=0.0, le=5.0, description="times the PCV table (gnss_antenna.PCV_L1_M)")
+    gnss_antenna_pcv_azimuth_m: float = Field(1e-3, ge=0.0, le=0.02, description="azimuthal PCV amplitude")
+    gnss_airframe_multipath: bool = False
+    gnss_airframe_reflectors: int = Field(3, ge=1, le=20)
+    gnss_airframe_distance_m: tuple[float, float] = Field((1.0, 5.0), description="range of the reflectors' distances")
+    gnss_airframe_alpha_floor: float = Field(0.03, ge=0.0, le=0.5, description="reflection amplitude at the zenith")
+    gnss_airframe_alpha_amp: float = Field(0.12, ge=0.0, le=0.5, description="added at the antenna horizon")
+    gnss_airframe_alpha_el0_deg: float = Field(10.0, gt=0.0, le=90.0, description="its elevation scale")
+    gnss_undetected_slips: bool = False
+    gnss_undetected_slip_fraction: float = Field(0.1, ge=0.0, le=1.0, description="of the slips, not detected")
+    gnss_half_cycle_fraction: float = Field(0.2, ge=0.0, le=1.0, description="of the slips, half a cycle")
+    gnss_half_cycle_flag_miss: float = Field(0.1, ge=0.0, le=1.0, description="flag raisings the receiver misses")
+    gnss_half_cycle_resolve_s: float = Field(6.0, ge=0.0, le=60.0, description="half-cycle flag duration (a subframe)")
+
+    @model_validator(mode="after")
+    def _gnss_antenna_ranges(self):
+        a0, a1 = self.gnss_wing_azimuth_deg
+        if not 0.0 <= a0 <= a1 <= 180.0:
+            raise ValueError(f"world.gnss_wing_azimuth_deg must be (min, max) with 0 <= min <= max <= 180, "
+                             f"got {self.gnss_wing_azimuth_deg!r}")
+        d0, d1 = self.gnss_airframe_distance_m
+        if not 0.1 <= d0 <= d1 <= 50.0:
+            raise ValueError(f"world.gnss_airframe_distance_m must be (min, max) with 0.1 <= min <= max <= 50 m, "
+                             f"got {self.gnss_airframe_distance_m!r}")
+        if any(not math.isfinite(v) or abs(v) > 0.5 for v in self.gnss_antenna_pco_m):
+            raise ValueError(f"world.gnss_antenna_pco_m must be 3 finite values within 0.5 m, "
+                             f"got {self.gnss_antenna_pco_m!r}")
+        return self
 
 
 #: the switches of :class:`WorldConfig`, one per error source, in the order of docs/world.md

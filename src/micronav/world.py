@@ -12,6 +12,7 @@ the worker, the number of workers or the order in which sessions run.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -25,6 +26,7 @@ from micronav.core.units import DEG
 from micronav.gnss.constellation import NominalConstellation, default_broadcast
 from micronav.simulation import altimeter as alt_sim
 from micronav.simulation import gravity_field as grav_sim
+from micronav.simulation import gnss_antenna as gnss_ant
 from micronav.simulation import gnss_receiver as gnss_sim
 from micronav.simulation import gnss_products
 from micronav.simulation import imu as imu_sim
@@ -54,6 +56,8 @@ class Stream(IntEnum):
     RADAR_DOPPLER = 7  #: the hard world: the Doppler-centroid bias, per session (its scene)
     RADAR_NOISE = 8  #: the hard world: the radar's coloured noise over the flight
     TURBULENCE = 13  #: the hard world: the turbulence response's frequencies and amplitudes
+    GNSS_ANTENNA = 16  #: the hard world: the airframe's reflectors around the GNSS antenna
+    GNSS_SLIPS = 17  #: the hard world: which cycle slips are undetected or of half a cycle
     GNSS_PRODUCTS = 20  #: the errors of precise orbit and clock products (``gnss.products = 'precise'``)
 
 
@@ -290,18 +294,26 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
     g = scn.gnss
     terrain = FlatTerrain(scn.altimeter.terrain_height_m)
     lever_gnss_b = np.array(g.antenna_lever_m) - np.array(scn.geometry.imu_lever_m)
-    ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_gnss_b)
+    w = scn.world
+    # the phase centre's offset (M-69) moves the true antenna; the estimators keep lever_gnss_b
+    lever_true_b = lever_gnss_b + np.array(w.gnss_antenna_pco_m) if w.gnss_antenna_pcv else lever_gnss_b
+    ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_true_b)
     constellation = default_broadcast() if g.constellation == "broadcast" else NominalConstellation()
     mask = (g.mask_deg if mask_deg is None else mask_deg) * DEG
     rcfg = gnss_sim.GnssReceiverConfig(rate_hz=g.rate_hz, elevation_mask_rad=mask, dual_frequency=g.dual_frequency,
                                        oscillator=oscillator_preset(g.oscillator))
+    antenna, slips = gnss_antenna_truth(scn, truth, run)
+    if w.gnss_airframe_multipath:  # the airframe's multipath replaces the receiver's generic one (M-70)
+        rcfg = dataclasses.replace(rcfg, multipath_code_floor_m=0.0, multipath_code_amp_m=0.0,
+                                   multipath_carrier_floor_m=0.0, multipath_carrier_amp_m=0.0)
+    hooks = {"antenna": antenna, "slips": slips}
     jam = jammer if jammer is not None else jammer_config(scn)
     l2 = gtruth = None
     if g.dual_frequency or g.products == "precise" or gnss_truth:
         # the L2 observations and the true satellite states come with the truth; only the
         # receiver's L2 carrier and the precise product (truth + its error) are kept
         sim = gnss_sim.simulate_gnss_with_truth(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s),
-                                                constellation, rcfg, rng(scn.seed, run, Stream.GNSS), jam)
+                                                constellation, rcfg, rng(scn.seed, run, Stream.GNSS), jam, **hooks)
         obs = sim.obs
         if g.dual_frequency:
             l2 = (sim.l2.carrier_phase_cyc, sim.l2.lock_count)
@@ -312,7 +324,7 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
         del sim
     else:
         obs = gnss_sim.simulate_gnss(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s), constellation, rcfg,
-                                     rng(scn.seed, run, Stream.GNSS), jam)
+                                     rng(scn.seed, run, Stream.GNSS), jam, **hooks)
     del ant_pos_e, ant_vel_e  # 17 MiB each per flight hour
     alt = None
     if scn.altimeter.enabled if altimeter is None else altimeter:
@@ -322,6 +334,36 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
         alt = alt_sim.simulate_altimeter(truth.pos_e, truth.vel_e, truth.t, acfg, rng(scn.seed, run, Stream.ALTIMETER),
                                          terrain)
     return MainSensors(obs, alt, lever_gnss_b, mask, terrain, l2, gtruth)
+
+
+#: the GNSS antenna switches of ``[world]`` (M-67)-(M-70)
+GNSS_ANTENNA_SOURCES = ("gnss_antenna_attitude", "gnss_phase_windup", "gnss_antenna_pcv", "gnss_airframe_multipath")
+
+
+def gnss_antenna_truth(scn: scn_mod.Scenario, truth, run: int = 0):
+    """The receiver's antenna on the aircraft and its slips, ``(AntennaTruth or None,
+    SlipModel or None)`` (:mod:`micronav.simulation.gnss_antenna`), from the ``world.gnss_*``
+    switches; None where every one of them is off (the kind receiver)."""
+    w = scn.world
+    antenna = slips = None
+    if any(getattr(w, k) for k in GNSS_ANTENNA_SOURCES):
+        refl = phase = None
+        if w.gnss_airframe_multipath:
+            refl, phase = gnss_ant.draw_reflectors(rng(scn.seed, run, Stream.GNSS_ANTENNA), w.gnss_airframe_reflectors,
+                                                   *w.gnss_airframe_distance_m)
+        antenna = gnss_ant.AntennaTruth(
+            C_n_b=truth.C_n_b, attitude=w.gnss_antenna_attitude, windup=w.gnss_phase_windup, pcv=w.gnss_antenna_pcv,
+            airframe=w.gnss_airframe_multipath, mask_rad=w.gnss_antenna_mask_deg * DEG,
+            wing_az_rad=tuple(v * DEG for v in w.gnss_wing_azimuth_deg), wing_el_rad=w.gnss_wing_elevation_deg * DEG,
+            shadow_db=w.gnss_shadow_db, pcv_table_m=tuple(w.gnss_antenna_pcv_scale * v for v in gnss_ant.PCV_L1_M),
+            pcv_az_m=w.gnss_antenna_pcv_azimuth_m, refl_b=refl, refl_phase=phase,
+            alpha_floor=w.gnss_airframe_alpha_floor, alpha_amp=w.gnss_airframe_alpha_amp,
+            alpha_el0_rad=w.gnss_airframe_alpha_el0_deg * DEG)
+    if w.gnss_undetected_slips:
+        slips = gnss_ant.SlipModel(w.gnss_undetected_slip_fraction, w.gnss_half_cycle_fraction,
+                                   w.gnss_half_cycle_flag_miss, w.gnss_half_cycle_resolve_s,
+                                   rng(scn.seed, run, Stream.GNSS_SLIPS))
+    return antenna, slips
 
 
 def initial_state(scn: scn_mod.Scenario, truth, run: int = 0):

@@ -84,9 +84,15 @@ Channels: ``n_channels`` (12); a satellite keeps its channel while it stays abov
 a freed channel takes the highest new satellite. Time tags are true GPS time (the receiver
 clock error appears only in the measurements).
 
-Limitations: the antenna axis is the local vertical (no attitude input); the satellite
-transmit-power variation with off-nadir angle, C/N0 fading, half-cycle (Costas) slips and
-receiver clock steering are not modelled.
+The antenna on the aircraft (optional ``antenna``, :mod:`micronav.simulation.gnss_antenna`,
+(M-67)-(M-70)): the gain and the fuselage and wing shadow at the antenna's elevation in body
+axes, the phase wind-up, the phase-centre variation and the airframe multipath enter through
+three hooks (the block's geometry, the link budget, the code and carrier terms); undetected
+and half-cycle slips (optional ``slips``, (M-71)) are applied to each block's output.
+
+Limitations: without ``antenna`` the antenna axis is the local vertical (no attitude input);
+the satellite transmit-power variation with off-nadir angle, C/N0 fading and receiver clock
+steering are not modelled.
 
 Implementation (docs/performance.md): :func:`_simulate` draws every random array first, in
 the order of the whole-run numpy simulation the whole-run oracle (tests/reference/gnss_receiver.py) (kept as the
@@ -182,9 +188,13 @@ def simulate_gnss_with_truth(
     config: GnssReceiverConfig,
     rng: np.random.Generator,
     jammer: JammerConfig | None = None,
+    *,
+    antenna=None,
+    slips=None,
 ) -> GnssSimulation:
     """Simulate the receiver's output and keep the truth (see :func:`simulate_gnss`)."""
-    return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, True)
+    return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, True,
+                     antenna, slips)
 
 
 
@@ -202,7 +212,7 @@ _CHUNK_ROWS = 2048
 
 
 def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer,
-              keep_truth: bool) -> GnssSimulation:
+              keep_truth: bool, antenna=None, slips=None) -> GnssSimulation:
     """The simulation in blocks of :data:`_BLOCK_EPOCHS` epochs (numba kernels and numpy's
     transcendental functions between them; the arrays of the whole-run oracle (tests/reference/gnss_receiver.py) bit for
     bit). ``keep_truth`` False skips the :class:`GnssTruth` (then None)."""
@@ -407,6 +417,9 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
     nan = np.nan
     gamma = (F_L1 / F_L2) ** 2
     l2_c = -C_LIGHT * (1.0 - gamma)
+    ant_blk = antenna.start(k_ep, lat, lon) if antenna is not None else None  # gnss_antenna's hooks
+    slip_st = [slips.start(n_ch, dt) for _ in freqs] if slips is not None else None
+    half_flag = np.zeros(shp, dtype=bool) if slips is not None else None
 
     for k0 in range(0, m_ep, _BLOCK_EPOCHS):
         k1 = min(k0 + _BLOCK_EPOCHS, m_ep)
@@ -449,6 +462,8 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
                      OMEGA_E_GPS, C_LIGHT, r_shell**2, f_k, f_om, f_ph, f_c, W3["ps_t"], W3["vs_t"], W["clk_t"],
                      W3["ps_br"], W3["vs_br"], W["rho"], W["rho_dot"], W["jerk_los"], W3["los_n"], W["iono_eps"],
                      W["shapiro_ratio"])
+        if ant_blk is not None:
+            ant_blk.block(k0, n_out, occ, pb, W3["ps_t"], W3["vs_t"], pos_rx[k0:k1e], first)
         los_n = W3["los_n"]
         north, up, east = los_n[..., 0], los_n[..., 1], los_n[..., 2]
         el = np.arctan2(up, np.hypot(north, east))
@@ -472,6 +487,8 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
             _gk.link_budget(occ, el_safe, float(ant.zenith_dbic), float(ant.horizon_dbic), float(ant.nadir_dbic),
                             config.signal_power_dbw + power_offset_db, float(config.noise_density_dbw_hz),
                             float(config.implementation_loss_db), W["gain"], W["cn0_clear"])
+            if ant_blk is not None:
+                ant_blk.link(W["gain"], W["cn0_clear"], ant)
             if jammer is not None and (freq_hz == F_L1 or jammer.affects_l2):
                 power = config.signal_power_dbw + power_offset_db
                 js = jammer_to_signal_db(jammer, t_ep[k0:k1e], pos_rx[k0:k1e], W["gain"], power, config.antenna,
@@ -503,6 +520,8 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
                 iono_code, slow_f = iono_true, W["slow"]
             else:
                 iono_code, slow_f = gamma * iono_true, W["slow"] + l2_c * W["tgd"]
+            if ant_blk is not None:
+                slow_f, iono_code = ant_blk.fold(slow_f, iono_code, lam)
             o = {k: (d[k][k0:k1] if d[k] is not None else blk[k][:n_out]) for k in _OBS_F + _TRU_F}
             _gk.measurements(n_out, occ, mode, first, sp, cn0, W["cn0_clear"], js, W["sig_dll_m"], W["sig_pll_m"],
                              W["sig_fll_mps"], low, W["range_code"], slow_f, iono_code, W["rho_dot"],
@@ -513,6 +532,9 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
                              carry_f, carry_i, o["cn0"], o["cn0_rep"], o["cn0_clear"], o["js"], o["mode"], o["pr"],
                              o["phase"], o["prr"], o["sig_pr"], o["sig_prr"], o["lock"], o["slip"], o["amb"],
                              o["mp_code"], o["mp_carr"], o["e_code"], o["e_carr"], o["e_rate"])
+            if slip_st is not None:
+                slip_st[fi].apply(k0, n_out, first, o["mode"], o["slip"], o["lock"], o["phase"], o["amb"],
+                                  half_flag[k0:k1] if fi == 0 else np.zeros((n_out, n_ch), dtype=bool))
         # ---- the block's observations (and truth) ---------------------------------------
         _gk.block_observations(n_out, occ, prns, p, W3["ps_br"], W3["vs_br"], W["clk_b"], W["drift_b"],
                                W["iono_model"], W["tropo_model"], el, W["tgd"], l1_mode,
@@ -564,7 +586,7 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
             tgd_s=tgd_out,
         )
     if not keep_truth:
-        return GnssSimulation(obs, None, l2_obs)
+        return GnssSimulation(obs, None, l2_obs, half_flag)
     truth = GnssTruth(
         t=t_ep.copy(),
         prn=prn_out,
@@ -590,7 +612,7 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
         js_db=l1["js"],
         slip=l1["slip"],
     )
-    return GnssSimulation(obs, truth, l2_obs)
+    return GnssSimulation(obs, truth, l2_obs, half_flag)
 
 
 def simulate_gnss(
@@ -602,6 +624,9 @@ def simulate_gnss(
     config: GnssReceiverConfig,
     rng: np.random.Generator,
     jammer: JammerConfig | None = None,
+    *,
+    antenna=None,
+    slips=None,
 ) -> GnssObservations:
     """Simulate a multichannel GPS receiver on a moving antenna (docs/model.md §5; §11 item 6).
 
@@ -626,6 +651,10 @@ def simulate_gnss(
     rng : numpy.random.Generator
         The only source of randomness: the same seed gives the same arrays.
     jammer : JammerConfig, optional
+    antenna : gnss_antenna.AntennaTruth, optional
+        The antenna on the aircraft (attitude, wind-up, PCV, airframe multipath; (M-67)-(M-70)).
+    slips : gnss_antenna.SlipModel, optional
+        Undetected and half-cycle slips (M-71).
 
     Returns
     -------
@@ -633,4 +662,5 @@ def simulate_gnss(
         ``t`` the GNSS epochs (time since the start, s); mode codes as in
         :mod:`micronav.simulation.jamming`.
     """
-    return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, False).obs
+    return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, False,
+                     antenna, slips).obs

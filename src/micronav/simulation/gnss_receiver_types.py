@@ -261,11 +261,14 @@ class GnssL2Observations:
 
 @dataclass(frozen=True)
 class GnssSimulation:
-    """Output of :func:`simulate_gnss_with_truth`: observations, truth, L2 (or None)."""
+    """Output of :func:`simulate_gnss_with_truth`: observations, truth, L2 (or None);
+    ``half_cycle`` (M, S) bool the receiver's L1 half-cycle flag (RINEX LLI bit 1), only with
+    the undetected and half-cycle slips of :mod:`micronav.simulation.gnss_antenna` (else None)."""
 
     obs: GnssObservations
     truth: GnssTruth
     l2: GnssL2Observations | None
+    half_cycle: np.ndarray | None = None
 
 
 def cn0_nominal_dbhz(elevation, config: GnssReceiverConfig, power_offset_db: float = 0.0):
