@@ -202,3 +202,22 @@ def test_bad_antenna_input_is_one_line():
 def test_paper_1h_hard_has_every_gnss_antenna_switch_on():
     hard = scenario.load("paper-1h-hard").world
     assert all(getattr(hard, k) for k in SWITCHES)
+
+
+def test_airframe_code_multipath_is_of_the_do229_airborne_size():
+    """Over the world's reflector draws (50 runs) and all azimuths, the code multipath RMS at
+    each antenna elevation lies within 0.8-1.5 times the RTCA DO-229 airborne model
+    0.13 + 0.53 exp(-el / 10 deg) m, and the carrier RMS within 1-5 mm."""
+    lam = 299792458.0 / 1575.42e6
+    az = np.linspace(-math.pi, math.pi, 64, endpoint=False)
+    for el_deg in (5.0, 15.0, 45.0, 90.0):
+        el = np.full(az.size, el_deg * DEG)
+        u = np.stack([np.cos(el) * np.cos(az), np.sin(el), np.cos(el) * np.sin(az)], -1)
+        alpha = ga.reflector_alpha(el, 0.03, 0.12, 10 * DEG)
+        out = [ga.airframe_multipath_m(u, lam, *ga.draw_reflectors(world.rng(20130201, r, world.Stream.GNSS_ANTENNA),
+                                                                   3, 1.0, 5.0), alpha) for r in range(50)]
+        code = np.sqrt(np.mean(np.concatenate([o[0] for o in out]) ** 2))
+        carr = np.sqrt(np.mean(np.concatenate([o[1] for o in out]) ** 2))
+        ref = 0.13 + 0.53 * math.exp(-el_deg / 10.0)
+        assert 0.8 * ref < code < 1.5 * ref, (el_deg, code, ref)
+        assert 1e-3 < carr < 5e-3, (el_deg, carr)
