@@ -221,3 +221,9 @@ def test_airframe_code_multipath_is_of_the_do229_airborne_size():
         ref = 0.13 + 0.53 * math.exp(-el_deg / 10.0)
         assert 0.8 * ref < code < 1.5 * ref, (el_deg, code, ref)
         assert 1e-3 < carr < 5e-3, (el_deg, carr)
+
+
+def test_antenna_attitudes_must_cover_the_receiver_times():
+    ant = ga.AntennaTruth(C_n_b=np.tile(np.eye(3), (5, 1, 1)))
+    with pytest.raises(ValueError, match="one per receiver input time"):
+        ant.start(np.array([0, 10]), np.zeros(2), np.zeros(2))

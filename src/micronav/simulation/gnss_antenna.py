@@ -120,6 +120,9 @@ class AntennaTruth:
 
     def start(self, k_ep, lat, lon) -> "AntennaBlocks":
         """The per-block state over the receiver's epochs ``k_ep`` (indices of the input)."""
+        if np.asarray(self.C_n_b).shape[0] <= int(np.max(k_ep)):
+            raise ValueError(f"antenna C_n_b has {np.asarray(self.C_n_b).shape[0]} attitudes: it must have one per "
+                             f"receiver input time (at least {int(np.max(k_ep)) + 1})")
         C_n_b = np.asarray(self.C_n_b, dtype=float)[k_ep]
         C_e_b = np.einsum("kji,kjl->kil", C_n_e(lat, lon), C_n_b)
         return AntennaBlocks(self, np.ascontiguousarray(C_e_b))
