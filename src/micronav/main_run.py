@@ -8,6 +8,7 @@ the estimation side sees nothing but them.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from dataclasses import dataclass
 
@@ -20,6 +21,7 @@ from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import DEG
 from micronav.estimation import strapdown
 from micronav.estimation.terrain_grid import TerrainGrid
+from micronav.estimation.main_filter.rate_model import epoch_mean_correction
 from micronav.estimation.main_filter import (
     LAYOUT as MF,
     MainFilterConfig,
@@ -88,9 +90,18 @@ def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec,
         spec, lever_gnss_b=tuple(lever_gnss_b), pr_floor_m=m.pr_floor_m, prr_floor_mps=m.prr_floor_mps,
         gate_nsigma=m.gate_nsigma, elevation_mask_rad=g.mask_deg * DEG,
     )
-    result = run_main_filter(measured, obs, alt, nav0, initial_covariance(cfg, P0), cfg,
-                             handover_times=[s.t0 for s in sessions],
-                             terrain=TerrainGrid.constant(scn.altimeter.terrain_height_m))
+    terrain = TerrainGrid.constant(scn.altimeter.terrain_height_m)
+    obs_f = obs
+    if m.rate_model == "epoch_mean" and obs is not None and cfg.use_pseudorange_rate:
+        # the receiver's rates are epoch means (M-72): a first pass on the pseudoranges gives
+        # the receiver's motion over each epoch, and the rates lose their epoch-mean offset
+        first = run_main_filter(measured, obs, alt, nav0, initial_covariance(cfg, P0),
+                                dataclasses.replace(cfg, use_pseudorange_rate=False), terrain=terrain)
+        obs_f = epoch_mean_correction(obs, first)
+        del first
+    result = run_main_filter(measured, obs_f, alt, nav0, initial_covariance(cfg, P0), cfg,
+                             handover_times=[s.t0 for s in sessions], terrain=terrain)
+    del obs_f
     # --- errors against the truth at the filter nodes
     k = np.searchsorted(truth.t, result.t - 1e-9)
     C_n_e = earth.C_n_e(truth.lat[k], truth.lon[k])

@@ -129,6 +129,8 @@ class MainFilterSettings(_Section):
     pr_floor_m: float = Field(0.3, ge=0.0, le=100.0)
     prr_floor_mps: float = Field(0.02, ge=0.0, le=10.0)
     gate_nsigma: float = Field(5.0, gt=0.0, le=1e6)
+    rate_model: Literal["instantaneous", "epoch_mean"] = Field(
+        "instantaneous", description="how the receiver forms its rates (docs/main_filter.md, (M-72))")
 
 
 class HandoverConfig(_Section):
@@ -236,6 +238,27 @@ class WorldConfig(_Section):
     turbulence_sigma_mps: float | None = Field(None, gt=0.0, le=10.0, description="rms gust per axis (default: the "
                                                "intensity's at flight.h_m)")
     turbulence_max_frequency_hz: float = Field(3.0, gt=0.1, le=10.0, description="highest response component")
+    # GNSS: the receiver's rates as the mean over the epoch of the whole carrier (M-72)
+    gnss_rate_from_phase: bool = False
+    # GNSS: a daytime, solar-maximum ionosphere with a gradient and a travelling disturbance (M-73)
+    ionosphere_daytime: bool = False
+    ionosphere_vtec_day_tecu: float = Field(40.0, ge=0.0, le=300.0, description="vertical TEC at 14:00 local time")
+    ionosphere_vtec_night_tecu: float = Field(8.0, ge=0.0, le=100.0, description="the night floor")
+    ionosphere_period_s: float = Field(100800.0, ge=72000.0, le=172800.0, description="the diurnal cosine's period")
+    ionosphere_gradient_mm_per_km: float = Field(2.0, ge=0.0, le=500.0, description="of the L1 vertical delay")
+    ionosphere_tid_amplitude_tecu: float = Field(0.5, ge=0.0, le=10.0, description="MSTID, vertical TEC")
+    ionosphere_tid_wavelength_m: float = Field(200e3, ge=10e3, le=3e6)
+    ionosphere_tid_speed_mps: float = Field(150.0, gt=0.0, le=2000.0)
+    # GNSS: the truth troposphere at the antenna's height, with a horizontal gradient (M-74, M-75)
+    troposphere_altitude: bool = False
+    troposphere_temperature_offset_k: float = Field(10.0, ge=-40.0, le=40.0, description="column minus ISA")
+    troposphere_pressure_sigma_hpa: float = Field(5.0, ge=0.0, le=50.0, description="surface, drawn")
+    troposphere_wet_sigma: float = Field(0.3, ge=0.0, le=2.0, description="relative, surface wet delay, drawn")
+    troposphere_wet_scale_height_m: float = Field(2000.0, ge=500.0, le=5000.0)
+    troposphere_gradient_sigma_m: float = Field(0.001, ge=0.0, le=0.05, description="per component, at the surface")
+    # GNSS: the satellite clocks' short-term instability, white frequency noise (M-76)
+    gnss_sat_clock_short_term: bool = False
+    gnss_sat_clock_adev_1s: float = Field(1e-12, ge=0.0, le=1e-9, description="Allan deviation at 1 s")
 
 
 #: the switches of :class:`WorldConfig`, one per error source, in the order of docs/world.md

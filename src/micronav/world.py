@@ -27,6 +27,7 @@ from micronav.simulation import altimeter as alt_sim
 from micronav.simulation import gravity_field as grav_sim
 from micronav.simulation import gnss_receiver as gnss_sim
 from micronav.simulation import gnss_products
+from micronav.simulation import gnss_atmosphere as gnss_atmo
 from micronav.simulation import imu as imu_sim
 from micronav.simulation import radar as radar_sim
 from micronav.simulation import sessions as sess_sim
@@ -54,7 +55,10 @@ class Stream(IntEnum):
     RADAR_DOPPLER = 7  #: the hard world: the Doppler-centroid bias, per session (its scene)
     RADAR_NOISE = 8  #: the hard world: the radar's coloured noise over the flight
     TURBULENCE = 13  #: the hard world: the turbulence response's frequencies and amplitudes
+    IONOSPHERE_DAY = 18  #: the hard world: the daytime ionosphere's gradient and travelling disturbance
+    SAT_CLOCK = 19  #: the hard world: the satellite clocks' short-term instability
     GNSS_PRODUCTS = 20  #: the errors of precise orbit and clock products (``gnss.products = 'precise'``)
+    TROPOSPHERE = 21  #: the hard world: the troposphere's column, wet profile and gradient
 
 
 def rng(seed: int, run: int, stream: Stream, *more: int) -> np.random.Generator:
@@ -278,6 +282,32 @@ class MainSensors:
     gnss_truth: object | None = None  # GnssTruth, with simulate_main_sensors(..., gnss_truth=True)
 
 
+def gnss_hard_world(scn: scn_mod.Scenario, truth, run: int = 0) -> gnss_atmo.GnssHardWorld | None:
+    """The hard world's GNSS sources of ``[world]`` for run ``run`` (docs/world.md "GNSS"),
+    each from its own stream; None when every one is off (the kind receiver, bit for bit).
+    The ionosphere's reference pierce point is the receiver's zenith at the start."""
+    w = scn.world
+    if not (w.gnss_rate_from_phase or w.ionosphere_daytime or w.troposphere_altitude or w.gnss_sat_clock_short_term):
+        return None
+    iono = tropo = clk = None
+    if w.ionosphere_daytime:
+        iono = gnss_atmo.draw_iono_day(
+            rng(scn.seed, run, Stream.IONOSPHERE_DAY), vtec_day_tecu=w.ionosphere_vtec_day_tecu,
+            vtec_night_tecu=w.ionosphere_vtec_night_tecu, period_s=w.ionosphere_period_s,
+            gradient_mm_per_km=w.ionosphere_gradient_mm_per_km, tid_amplitude_tecu=w.ionosphere_tid_amplitude_tecu,
+            tid_wavelength_m=w.ionosphere_tid_wavelength_m, tid_speed_mps=w.ionosphere_tid_speed_mps,
+            origin_lat_lon=(float(truth.lat[0]), float(truth.lon[0])))
+    if w.troposphere_altitude:
+        tropo = gnss_atmo.draw_tropo_altitude(
+            rng(scn.seed, run, Stream.TROPOSPHERE), dT_k=w.troposphere_temperature_offset_k,
+            dP_sigma_hpa=w.troposphere_pressure_sigma_hpa, wet_rel_sigma=w.troposphere_wet_sigma,
+            wet_scale_height_m=w.troposphere_wet_scale_height_m, gradient_sigma_m=w.troposphere_gradient_sigma_m)
+    if w.gnss_sat_clock_short_term:
+        clk = gnss_atmo.SatClockParams(w.gnss_sat_clock_adev_1s)
+    return gnss_atmo.GnssHardWorld(w.gnss_rate_from_phase, iono, tropo, clk,
+                                   rng(scn.seed, run, Stream.SAT_CLOCK) if clk is not None else None)
+
+
 def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_deg: float | None = None,
                           jammer: JammerConfig | None = None, altimeter: bool | None = None,
                           gnss_truth: bool = False) -> MainSensors:
@@ -296,12 +326,14 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
     rcfg = gnss_sim.GnssReceiverConfig(rate_hz=g.rate_hz, elevation_mask_rad=mask, dual_frequency=g.dual_frequency,
                                        oscillator=oscillator_preset(g.oscillator))
     jam = jammer if jammer is not None else jammer_config(scn)
+    hard = gnss_hard_world(scn, truth, run)
     l2 = gtruth = None
     if g.dual_frequency or g.products == "precise" or gnss_truth:
         # the L2 observations and the true satellite states come with the truth; only the
         # receiver's L2 carrier and the precise product (truth + its error) are kept
         sim = gnss_sim.simulate_gnss_with_truth(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s),
-                                                constellation, rcfg, rng(scn.seed, run, Stream.GNSS), jam)
+                                                constellation, rcfg, rng(scn.seed, run, Stream.GNSS), jam,
+                                                hard)
         obs = sim.obs
         if g.dual_frequency:
             l2 = (sim.l2.carrier_phase_cyc, sim.l2.lock_count)
@@ -312,7 +344,7 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
         del sim
     else:
         obs = gnss_sim.simulate_gnss(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s), constellation, rcfg,
-                                     rng(scn.seed, run, Stream.GNSS), jam)
+                                     rng(scn.seed, run, Stream.GNSS), jam, hard)
     del ant_pos_e, ant_vel_e  # 17 MiB each per flight hour
     alt = None
     if scn.altimeter.enabled if altimeter is None else altimeter:

@@ -124,6 +124,8 @@ from micronav.simulation.gnss_errors import (
     simulate_oscillator,
 )
 from micronav.simulation import _gnss_kernels as _gk
+from micronav.simulation import gnss_atmosphere as _ga
+from micronav.simulation.gnss_atmosphere import GnssHardWorld
 # the satellite side and the configuration are in their own modules; the names the tests,
 # the oracle and the callers import from here stay importable from here
 from micronav.simulation._gnss_satellites import (  # noqa: F401
@@ -182,9 +184,10 @@ def simulate_gnss_with_truth(
     config: GnssReceiverConfig,
     rng: np.random.Generator,
     jammer: JammerConfig | None = None,
+    hard: GnssHardWorld | None = None,
 ) -> GnssSimulation:
     """Simulate the receiver's output and keep the truth (see :func:`simulate_gnss`)."""
-    return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, True)
+    return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, True, hard)
 
 
 
@@ -201,8 +204,33 @@ _CHUNK_ROWS = 2048
 
 
 
+def _hard_block(hard, occ, p, el, az, lat, lon, s_rx, t_ep, h, same_prev, dt, rho_last, clk_x, W, iono_true):
+    """The hard world's GNSS sources on one block's rows (in place on ``iono_true``,
+    ``W['slow']``, ``W['tropo_true']``, ``W['clk_t']``); returns the carrier's geometric rate
+    (:mod:`.gnss_atmosphere`, (M-72)-(M-76))."""
+    ex = lambda a: np.broadcast_to(a[:, None], occ.shape)  # noqa: E731  per epoch -> (rows, channels)
+    if hard.iono_day is not None:  # (M-73): the relative residual field stays as the day-to-day factor
+        scale = np.where(occ, iono_true / np.where(occ, W["iono_model"], 1.0), 1.0)
+        day = _ga.iono_daytime_m(hard.iono_day, ex(lat), ex(lon), el, az, ex(s_rx), ex(t_ep), scale)
+        np.copyto(iono_true, np.where(occ, day, iono_true))
+    if hard.tropo is not None:  # (M-75): the wet gradient, decaying with the wet profile
+        g_n, g_e = hard.tropo.gradient_m
+        grad = _ga.gradient_mapping(el) * (g_n * np.cos(az) + g_e * np.sin(az)) * ex(
+            np.exp(-np.maximum(h, 0.0) / hard.tropo.wet_scale_height_m))
+        grad = np.where(occ, grad, 0.0)
+        W["tropo_true"] += grad
+        W["slow"] += grad
+    if clk_x is not None:  # (M-76): the satellite's clock runs ahead by x: the range shortens by c x
+        x = np.where(occ, np.take_along_axis(clk_x, p, axis=1), 0.0)
+        W["clk_t"] += x
+        W["slow"] -= C_LIGHT * x
+    if hard.rate_from_phase:
+        return _ga.epoch_mean_rate(W["rho"], W["rho_dot"], same_prev, dt, rho_last)
+    return W["rho_dot"]
+
+
 def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer,
-              keep_truth: bool) -> GnssSimulation:
+              keep_truth: bool, hard: GnssHardWorld | None = None) -> GnssSimulation:
     """The simulation in blocks of :data:`_BLOCK_EPOCHS` epochs (numba kernels and numpy's
     transcendental functions between them; the arrays of the whole-run oracle (tests/reference/gnss_receiver.py) bit for
     bit). ``keep_truth`` False skips the :class:`GnssTruth` (then None)."""
@@ -329,7 +357,11 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
         alpha, beta = np.array(config.klobuchar_alpha), np.array(config.klobuchar_beta)
     iono_field = SmoothField.draw(rng, config.iono_residual, config.iono_length_m, config.iono_tau_s)
     tropo_field = SmoothField.draw(rng, config.tropo_residual_m, config.tropo_length_m, config.tropo_tau_s)
-    tropo_zen_res = tropo_field.value(pos_rx, t_ep) * np.exp(-np.maximum(h, 0.0) / config.tropo_scale_height_m)
+    tropo_fv = tropo_field.value(pos_rx, t_ep)
+    if hard is not None and hard.tropo is not None:  # the hard world's troposphere at altitude (M-74)
+        tropo_zen_res = _ga.tropo_zenith_residual_m(hard.tropo, lat, h, tropo_fv)
+    else:
+        tropo_zen_res = tropo_fv * np.exp(-np.maximum(h, 0.0) / config.tropo_scale_height_m)
     zhd, zwd = tropo_zenith_m(lat, h)
     tropo_zen = zhd + zwd
     p_gather = np.maximum(pidx, 0)
@@ -359,6 +391,10 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
         base = rng.integers(-(2**23), 2**23, (m_ep, n_ch)).astype(float)
         draws.append((mpc, mpp, u_dll, u_pll, u_fll, rnd, mag, base))
     del p_gather
+    sat_clk_x = None  # the hard world's short-term satellite clocks (M-76), after every other draw
+    if hard is not None and hard.sat_clock is not None:
+        sat_clk_x = _ga.sat_clock_white_fm(hard.clock_rng, m_ep, n_prn, dt, hard.sat_clock.adev_1s)
+    rho_last = None  # gnss_rate_from_phase (M-72): the ranges of the epoch before the block
 
     # ---- outputs -------------------------------------------------------------------------
     shp, shp3 = (m_ep, n_ch), (m_ep, n_ch, 3)
@@ -462,6 +498,12 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
                        tropo_zen[k0:k1e], tropo_zen_res[k0:k1e], W["rho"], W["clk_t"], b_r[k0:k1e], C_LIGHT,
                        shapiro_c, bool(config.shapiro), W["iono_model"], iono_true, W["tropo_model"],
                        W["tropo_true"], W["shapiro"], W["slow"], W["range_code"])
+        rate_geo = W["rho_dot"]
+        if hard is not None and hard.any:
+            rate_geo = _hard_block(hard, occ, p, el_safe, az, lat[k0:k1e], lon[k0:k1e], s_rx[k0:k1e], t_ep[k0:k1e],
+                                   h[k0:k1e], sp, dt, rho_last, sat_clk_x[k0:k1e] if sat_clk_x is not None else None,
+                                   W, iono_true)
+            rho_last = W["rho"][n_out - 1].copy()
         low = np.exp(-el_safe / config.multipath_el0_rad)
         before = pidx[k0 - 1:k1 - 1] if not first else np.concatenate([pb[:1], pb[:n_out - 1]])
         new_sat = (pb[:n_out] != before) & (pb[:n_out] >= 0)  # the first epoch: False
@@ -505,7 +547,7 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
                 iono_code, slow_f = gamma * iono_true, W["slow"] + l2_c * W["tgd"]
             o = {k: (d[k][k0:k1] if d[k] is not None else blk[k][:n_out]) for k in _OBS_F + _TRU_F}
             _gk.measurements(n_out, occ, mode, first, sp, cn0, W["cn0_clear"], js, W["sig_dll_m"], W["sig_pll_m"],
-                             W["sig_fll_mps"], low, W["range_code"], slow_f, iono_code, W["rho_dot"],
+                             W["sig_fll_mps"], low, W["range_code"], slow_f, iono_code, rate_geo,
                              rcv_rate_mps[k0:k1e], u_dll[k0:k1e], u_pll[k0:k1 + 1], u_fll[k0:k1e], mpc[k0:k1e],
                              mpp[k0:k1e], float(config.multipath_code_floor_m), float(config.multipath_code_amp_m),
                              float(config.multipath_carrier_floor_m), float(config.multipath_carrier_amp_m),
@@ -602,6 +644,7 @@ def simulate_gnss(
     config: GnssReceiverConfig,
     rng: np.random.Generator,
     jammer: JammerConfig | None = None,
+    hard: GnssHardWorld | None = None,
 ) -> GnssObservations:
     """Simulate a multichannel GPS receiver on a moving antenna (docs/model.md §5; §11 item 6).
 
@@ -626,6 +669,9 @@ def simulate_gnss(
     rng : numpy.random.Generator
         The only source of randomness: the same seed gives the same arrays.
     jammer : JammerConfig, optional
+    hard : GnssHardWorld, optional
+        The hard world's GNSS sources (:mod:`micronav.simulation.gnss_atmosphere`); None or
+        all off: the arrays of the kind world, bit for bit.
 
     Returns
     -------
@@ -633,4 +679,4 @@ def simulate_gnss(
         ``t`` the GNSS epochs (time since the start, s); mode codes as in
         :mod:`micronav.simulation.jamming`.
     """
-    return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, False).obs
+    return _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config, rng, jammer, False, hard).obs
