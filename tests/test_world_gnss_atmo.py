@@ -92,7 +92,7 @@ def test_switches_off_leave_the_receiver_bit_identical():
     for k in ("pseudorange_m", "carrier_phase_cyc", "pseudorange_rate_mps", "sigma_prr_mps"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
     scn = scenario.load("paper-1h", ["flight.duration_s=60"])
-    assert world.gnss_hard_world(scn, None) is None  # the kind world hands the receiver nothing
+    assert world.gnss_hard_world(scn, (0.0, 0.0)) is None  # the kind world hands the receiver nothing
 
 
 # ------------------------------------------------------------------------------- (M-73) iono
@@ -181,3 +181,13 @@ def test_the_hard_scenarios_pair_the_receiver_with_the_matching_model():
         scn = scenario.load(name)
         assert scn.world.gnss_rate_from_phase and scn.main_filter.rate_model == "epoch_mean"
     assert scenario.load("paper-1h").main_filter.rate_model == "instantaneous"
+
+
+def test_the_budget_removes_the_epoch_mean_receiver_with_its_model():
+    from micronav import budget
+
+    scn = scenario.load("paper-1h-hard")
+    off = budget.without(scn, ["gnss_rate_from_phase"])
+    assert off.world.gnss_rate_from_phase is False and off.main_filter.rate_model == "instantaneous"
+    other = budget.without(scn, ["ionosphere_daytime"])
+    assert other.world.ionosphere_daytime is False and other.main_filter.rate_model == "epoch_mean"

@@ -28,8 +28,14 @@ def active_sources(scn: scn_mod.Scenario) -> list[str]:
 
 
 def without(scn: scn_mod.Scenario, sources) -> scn_mod.Scenario:
-    """The scenario with the switches ``sources`` off (every other value unchanged)."""
-    return scn.model_copy(update={"world": scn.world.model_copy(update={k: False for k in sources})})
+    """The scenario with the switches ``sources`` off (every other value unchanged). The one
+    pairing: without ``gnss_rate_from_phase`` the receiver delivers instantaneous rates, and
+    the installation that knows its receiver models them so (``main_filter.rate_model =
+    'instantaneous'``), else the row would measure a mismatched model, not the source."""
+    upd = {"world": scn.world.model_copy(update={k: False for k in sources})}
+    if "gnss_rate_from_phase" in sources and scn.main_filter.rate_model == "epoch_mean":
+        upd["main_filter"] = scn.main_filter.model_copy(update={"rate_model": "instantaneous"})
+    return scn.model_copy(update=upd)
 
 
 def _row(source: str, scn: scn_mod.Scenario) -> dict:

@@ -64,6 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     tw.add_argument("--out", type=Path, required=True, help="output directory: twin_obs.rnx, twin_nav.rnx, twin_stats.json")
     tw.add_argument("--seed", type=int, default=0, help="the twin's random seed")
     tw.add_argument("--force", action="store_true", help="replace an existing output directory")
+    tw.add_argument("--world", default=None, metavar="SCENARIO",
+                    help="take the GNSS sources of this scenario's [world] (e.g. paper-1h-hard)")
     info = gsub.add_parser("info", help="what a RINEX observation or navigation file holds")
     info.add_argument("file", type=Path)
     info.add_argument("--json", action="store_true", help="print one JSON object")
@@ -233,7 +235,8 @@ def _cmd_gnss(args) -> int:
     if args.gnss_command == "twin":
         from micronav import twin
 
-        stats, out = twin.run_twin(args.obs, args.nav, args.out, seed=args.seed, force=args.force)
+        stats, out = twin.run_twin(args.obs, args.nav, args.out, seed=args.seed, force=args.force,
+                                   world_scenario=args.world)
         print(twin.format_table(stats, Path(args.obs).name))
         print(f"written to {out}")
         return 0

@@ -66,14 +66,24 @@ def format_table(stats: dict, name: str = "") -> str:
     return "\n".join(lines)
 
 
-def run_twin(obs_path, nav_path, out_dir, seed: int = 0, force: bool = False) -> tuple[dict, Path]:
+def run_twin(obs_path, nav_path, out_dir, seed: int = 0, force: bool = False,
+             world_scenario: str | None = None) -> tuple[dict, Path]:
     """Simulate the twin of the recording ``obs_path`` (with ``nav_path``), write it and its
-    statistics to ``out_dir`` (a new directory, written under a temporary name and renamed)."""
+    statistics to ``out_dir`` (a new directory, written under a temporary name and renamed).
+    ``world_scenario``: a scenario whose ``[world]`` GNSS sources the twin takes (e.g.
+    ``paper-1h-hard``: the daytime ionosphere, the troposphere, the satellite clocks), drawn
+    for run ``seed``; None: the receiver's default sources only."""
     out = Path(out_dir)
     if out.exists() and not force:
         raise FileExistsError(f"output directory {out} exists; choose another --out or pass --force")
     obs, nav = read_obs(obs_path), read_nav(nav_path)
-    grid = simulate_twin(obs, nav, np.random.default_rng(seed))
+    hard = None
+    if world_scenario is not None:
+        from micronav import scenario, world
+
+        lat, lon, _ = ecef_to_geodetic(np.asarray(obs.approx_pos_e, dtype=float)[None, :])
+        hard = world.gnss_hard_world(scenario.load(world_scenario), (float(lat[0]), float(lon[0])), seed)
+    grid = simulate_twin(obs, nav, np.random.default_rng(seed), hard=hard)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -90,7 +100,8 @@ def run_twin(obs_path, nav_path, out_dir, seed: int = 0, force: bool = False) ->
         stats["ratio_rms_twin_over_real"] = {
             q: (np.asarray(stats["twin"][q]["rms"]) / np.asarray(stats["real"][q]["rms"])).tolist()
             for q in ("spp_position_error_m", "tdcp_velocity_mps")}
-        stats["files"] = {"real_obs": str(obs_path), "nav": str(nav_path), "seed": seed, "mask_deg": MASK_DEG}
+        stats["files"] = {"real_obs": str(obs_path), "nav": str(nav_path), "seed": seed, "mask_deg": MASK_DEG,
+                          "world_scenario": world_scenario}
         (tmp / "twin_stats.json").write_text(json.dumps(stats, indent=2) + "\n")
         if out.exists():
             shutil.rmtree(out)

@@ -282,10 +282,11 @@ class MainSensors:
     gnss_truth: object | None = None  # GnssTruth, with simulate_main_sensors(..., gnss_truth=True)
 
 
-def gnss_hard_world(scn: scn_mod.Scenario, truth, run: int = 0) -> gnss_atmo.GnssHardWorld | None:
+def gnss_hard_world(scn: scn_mod.Scenario, origin_lat_lon, run: int = 0) -> gnss_atmo.GnssHardWorld | None:
     """The hard world's GNSS sources of ``[world]`` for run ``run`` (docs/world.md "GNSS"),
     each from its own stream; None when every one is off (the kind receiver, bit for bit).
-    The ionosphere's reference pierce point is the receiver's zenith at the start."""
+    ``origin_lat_lon`` (rad): the ionosphere's reference pierce point, the receiver's zenith
+    at the start."""
     w = scn.world
     if not (w.gnss_rate_from_phase or w.ionosphere_daytime or w.troposphere_altitude or w.gnss_sat_clock_short_term):
         return None
@@ -296,7 +297,7 @@ def gnss_hard_world(scn: scn_mod.Scenario, truth, run: int = 0) -> gnss_atmo.Gns
             vtec_night_tecu=w.ionosphere_vtec_night_tecu, period_s=w.ionosphere_period_s,
             gradient_mm_per_km=w.ionosphere_gradient_mm_per_km, tid_amplitude_tecu=w.ionosphere_tid_amplitude_tecu,
             tid_wavelength_m=w.ionosphere_tid_wavelength_m, tid_speed_mps=w.ionosphere_tid_speed_mps,
-            origin_lat_lon=(float(truth.lat[0]), float(truth.lon[0])))
+            origin_lat_lon=(float(origin_lat_lon[0]), float(origin_lat_lon[1])))
     if w.troposphere_altitude:
         tropo = gnss_atmo.draw_tropo_altitude(
             rng(scn.seed, run, Stream.TROPOSPHERE), dT_k=w.troposphere_temperature_offset_k,
@@ -326,7 +327,7 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
     rcfg = gnss_sim.GnssReceiverConfig(rate_hz=g.rate_hz, elevation_mask_rad=mask, dual_frequency=g.dual_frequency,
                                        oscillator=oscillator_preset(g.oscillator))
     jam = jammer if jammer is not None else jammer_config(scn)
-    hard = gnss_hard_world(scn, truth, run)
+    hard = gnss_hard_world(scn, (truth.lat[0], truth.lon[0]), run)
     l2 = gtruth = None
     if g.dual_frequency or g.products == "precise" or gnss_truth:
         # the L2 observations and the true satellite states come with the truth; only the

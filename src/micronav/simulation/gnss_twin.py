@@ -31,6 +31,7 @@ import numpy as np
 from micronav.gnss.ephemeris import BroadcastEphemeris
 from micronav.gnss.rinex import NavData, ObsData
 from micronav.gnss.rinex_writer import ObsGrid, receiver_observables
+from micronav.simulation.gnss_atmosphere import GnssHardWorld
 from micronav.simulation.gnss_receiver import GnssReceiverConfig, simulate_gnss_with_truth
 
 __all__ = ["simulate_twin", "TWIN_CODES"]
@@ -41,10 +42,11 @@ TWIN_CODES = {"C1": ("C1C", "C1C"), "L1": ("L1C", "L1C"), "D1": ("D1C", "D1C"), 
 
 
 def simulate_twin(obs: ObsData, nav: NavData, rng: np.random.Generator,
-                  config: GnssReceiverConfig | None = None) -> ObsGrid:
+                  config: GnssReceiverConfig | None = None, hard: GnssHardWorld | None = None) -> ObsGrid:
     """The twin of the real recording ``obs`` (GPS part) with the broadcast file ``nav``
     (module docstring); ``config`` overrides the receiver (its rate is 1 Hz, its channels 24
-    and its mask the horizon unless given)."""
+    and its mask the horizon unless given); ``hard`` the hard world's GNSS sources
+    (:mod:`micronav.simulation.gnss_atmosphere`; None: the receiver's defaults only)."""
     pos = np.asarray(obs.approx_pos_e, dtype=float)
     if not (pos.shape == (3,) and np.all(np.isfinite(pos)) and np.linalg.norm(pos) > 6.0e6):
         raise ValueError(f"{obs.path}: no usable APPROX POSITION XYZ in the header ({pos.tolist()}): the twin "
@@ -61,7 +63,7 @@ def simulate_twin(obs: ObsData, nav: NavData, rng: np.random.Generator,
     eph = BroadcastEphemeris.from_nav(nav)
     n = int(k_ep[-1]) + 1
     t = np.arange(n, dtype=float)
-    sim = simulate_gnss_with_truth(np.tile(pos, (n, 1)), np.zeros((n, 3)), t, (w0, s0), eph, cfg, rng)
+    sim = simulate_gnss_with_truth(np.tile(pos, (n, 1)), np.zeros((n, 3)), t, (w0, s0), eph, cfg, rng, hard=hard)
     full = receiver_observables(w0, s0, sim.obs, sim.l2)
     sim_prn = np.array([int(s[1:]) for s in full.sats], dtype=np.int64)
     col = {int(p): j for j, p in enumerate(sim_prn)}
