@@ -3,7 +3,7 @@
 
 :func:`simulate_twin` runs micronav's receiver simulation
 (:func:`micronav.simulation.gnss_receiver.simulate_gnss_with_truth`, its default error
-sources, i.e. the world that ``paper-1h-hard`` flies: the hard world has no GNSS switch yet)
+sources, and with ``hard`` the hard world's GNSS sources, e.g. those of ``paper-1h-hard``)
 on the real recording's terms:
 
 * the antenna static at the header's ``APPROX POSITION XYZ``;
