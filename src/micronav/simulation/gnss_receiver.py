@@ -23,7 +23,10 @@ Measurement equations (receive time ``t``, GPS time ``gps_time0 + t``; channel o
   the transmit time and the rotation rate of ``R3`` are kept: each is ~1 cm/s).
 * ``D[x]`` is the mean rate of ``x`` over the last epoch, ``(x_k - x_{k-1}) / dt``: the
   carrier loop measures how the phase advanced, and white frequency noise of the oscillator
-  has no instantaneous value. The geometric part is instantaneous.
+  has no instantaneous value. The geometric part is instantaneous, unless the hard world's
+  ``gnss_rate_from_phase`` (``hard``, :mod:`.gnss_atmosphere`, (M-72)) makes it ``D[rho]`` too.
+  ``hard`` also adds the daytime ionosphere, the troposphere at altitude and the satellite
+  clocks' white frequency noise ((M-73)-(M-76)) to the truth, after the atmosphere kernel.
 * Carrier phase sign as RINEX and the real receiver data in ``tests/data/gnss``:
   ``lambda Phi`` follows the pseudorange (it *increases* with range), ``Pdot = -lambda f_D``.
   (The docstring of :class:`~micronav.core.types.GnssObservations` says "decreases": that
