@@ -22,6 +22,7 @@ from micronav.core.types import GnssObservations, ImuSamples
 from micronav.core.units import DEG
 from micronav.estimation import strapdown
 from micronav.estimation.terrain_grid import TerrainGrid
+from micronav.estimation.main_filter.rate_model import epoch_mean_correction
 from micronav.estimation.main_filter import (
     LAYOUT as MF,
     MainFilterConfig,
@@ -97,8 +98,17 @@ def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec,
         terrain = TerrainGrid(dem.lat0, dem.lon0, dem.dlat, dem.dlon, dem.height_m)
         # the DEM's stated accuracy joins the altimeter's floor (what its specification says)
         cfg = dataclasses.replace(cfg, alt_floor_m=math.hypot(cfg.alt_floor_m, dem.stated_sigma_m))
-    result = run_main_filter(measured, obs, alt, nav0, initial_covariance(cfg, P0), cfg,
+    obs_f = obs
+    if m.rate_model == "epoch_mean" and obs is not None and cfg.use_pseudorange_rate:
+        # the receiver's rates are epoch means (M-72): a first pass on the pseudoranges gives
+        # the receiver's motion over each epoch, and the rates lose their epoch-mean offset
+        first = run_main_filter(measured, obs, alt, nav0, initial_covariance(cfg, P0),
+                                dataclasses.replace(cfg, use_pseudorange_rate=False), terrain=terrain)
+        obs_f = epoch_mean_correction(obs, first)
+        del first
+    result = run_main_filter(measured, obs_f, alt, nav0, initial_covariance(cfg, P0), cfg,
                              handover_times=[s.t0 for s in sessions], terrain=terrain)
+    del obs_f
     # --- errors against the truth at the filter nodes
     k = np.searchsorted(truth.t, result.t - 1e-9)
     C_n_e = earth.C_n_e(truth.lat[k], truth.lon[k])

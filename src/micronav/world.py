@@ -31,6 +31,7 @@ from micronav.simulation import gravity_field as grav_sim
 from micronav.simulation import gnss_antenna as gnss_ant
 from micronav.simulation import gnss_receiver as gnss_sim
 from micronav.simulation import gnss_products
+from micronav.simulation import gnss_atmosphere as gnss_atmo
 from micronav.simulation import imu as imu_sim
 from micronav.simulation import radar as radar_sim
 from micronav.simulation import sessions as sess_sim
@@ -60,7 +61,10 @@ class Stream(IntEnum):
     TURBULENCE = 13  #: the hard world: the turbulence response's frequencies and amplitudes
     GNSS_ANTENNA = 16  #: the hard world: the airframe's reflectors around the GNSS antenna
     GNSS_SLIPS = 17  #: the hard world: which cycle slips are undetected or of half a cycle
+    IONOSPHERE_DAY = 18  #: the hard world: the daytime ionosphere's gradient and travelling disturbance
+    SAT_CLOCK = 19  #: the hard world: the satellite clocks' short-term instability
     GNSS_PRODUCTS = 20  #: the errors of precise orbit and clock products (``gnss.products = 'precise'``)
+    TROPOSPHERE = 21  #: the hard world: the troposphere's column, wet profile and gradient
     TERRAIN = 22  #: the hard world: the true ground's relief
     DEM = 23  #: the hard world: the errors of the installation's DEM
 
@@ -288,6 +292,33 @@ class MainSensors:
     dem: object | None = None  # dem.DemProduct: the installation's DEM (world.terrain_dem), else None
 
 
+def gnss_hard_world(scn: scn_mod.Scenario, origin_lat_lon, run: int = 0) -> gnss_atmo.GnssHardWorld | None:
+    """The hard world's GNSS sources of ``[world]`` for run ``run`` (docs/world.md "GNSS"),
+    each from its own stream; None when every one is off (the kind receiver, bit for bit).
+    ``origin_lat_lon`` (rad): the ionosphere's reference pierce point, the receiver's zenith
+    at the start."""
+    w = scn.world
+    if not (w.gnss_rate_from_phase or w.ionosphere_daytime or w.troposphere_altitude or w.gnss_sat_clock_short_term):
+        return None
+    iono = tropo = clk = None
+    if w.ionosphere_daytime:
+        iono = gnss_atmo.draw_iono_day(
+            rng(scn.seed, run, Stream.IONOSPHERE_DAY), vtec_day_tecu=w.ionosphere_vtec_day_tecu,
+            vtec_night_tecu=w.ionosphere_vtec_night_tecu, period_s=w.ionosphere_period_s,
+            gradient_mm_per_km=w.ionosphere_gradient_mm_per_km, tid_amplitude_tecu=w.ionosphere_tid_amplitude_tecu,
+            tid_wavelength_m=w.ionosphere_tid_wavelength_m, tid_speed_mps=w.ionosphere_tid_speed_mps,
+            origin_lat_lon=(float(origin_lat_lon[0]), float(origin_lat_lon[1])))
+    if w.troposphere_altitude:
+        tropo = gnss_atmo.draw_tropo_altitude(
+            rng(scn.seed, run, Stream.TROPOSPHERE), dT_k=w.troposphere_temperature_offset_k,
+            dP_sigma_hpa=w.troposphere_pressure_sigma_hpa, wet_rel_sigma=w.troposphere_wet_sigma,
+            wet_scale_height_m=w.troposphere_wet_scale_height_m, gradient_sigma_m=w.troposphere_gradient_sigma_m)
+    if w.gnss_sat_clock_short_term:
+        clk = gnss_atmo.SatClockParams(w.gnss_sat_clock_adev_1s)
+    return gnss_atmo.GnssHardWorld(w.gnss_rate_from_phase, iono, tropo, clk,
+                                   rng(scn.seed, run, Stream.SAT_CLOCK) if clk is not None else None)
+
+
 def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_deg: float | None = None,
                           jammer: JammerConfig | None = None, altimeter: bool | None = None,
                           gnss_truth: bool = False) -> MainSensors:
@@ -314,12 +345,14 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
                                    multipath_carrier_floor_m=0.0, multipath_carrier_amp_m=0.0)
     hooks = {"antenna": antenna, "slips": slips}
     jam = jammer if jammer is not None else jammer_config(scn)
+    hard = gnss_hard_world(scn, (truth.lat[0], truth.lon[0]), run)
     l2 = gtruth = None
     if g.dual_frequency or g.products == "precise" or gnss_truth:
         # the L2 observations and the true satellite states come with the truth; only the
         # receiver's L2 carrier and the precise product (truth + its error) are kept
         sim = gnss_sim.simulate_gnss_with_truth(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s),
-                                                constellation, rcfg, rng(scn.seed, run, Stream.GNSS), jam, **hooks)
+                                                constellation, rcfg, rng(scn.seed, run, Stream.GNSS), jam,
+                                                hard=hard, **hooks)
         obs = sim.obs
         if g.dual_frequency:
             l2 = (sim.l2.carrier_phase_cyc, sim.l2.lock_count)
@@ -330,7 +363,7 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
         del sim
     else:
         obs = gnss_sim.simulate_gnss(ant_pos_e, ant_vel_e, truth.t, (g.gps_week, g.gps_sow_s), constellation, rcfg,
-                                     rng(scn.seed, run, Stream.GNSS), jam, **hooks)
+                                     rng(scn.seed, run, Stream.GNSS), jam, hard=hard, **hooks)
     del ant_pos_e, ant_vel_e  # 17 MiB each per flight hour
     alt = None
     if scn.altimeter.enabled if altimeter is None else altimeter:
