@@ -41,9 +41,9 @@ def _chi2_var_bounds(n, k=5.0):
 
 def test_unknown_switch_is_a_one_line_error():
     with pytest.raises(scenario.ScenarioError) as e:
-        _short("world.vibration=true")
+        _short("world.wind_shear=true")
     msg = str(e.value)
-    assert "\n" not in msg and "world.vibration" in msg and "unknown key" in msg
+    assert "\n" not in msg and "world.wind_shear" in msg and "unknown key" in msg
 
 
 def test_out_of_range_value_is_a_one_line_error():

@@ -167,12 +167,14 @@ def carrier_config(scn: scn_mod.Scenario) -> CarrierConfig | None:
 
 def run_one_session(scn, truth, ideal, measured, spec, antenna, session, run: int = 0,
                     handover: Handover | None = None, config: MicronavConfig | None = None,
-                    carrier: CarrierObservations | None = None) -> SessionRecord:
+                    carrier: CarrierObservations | None = None, antenna_truth=None) -> SessionRecord:
     """Micronavigation + radar correction of one session, and its errors (Monte Carlo run
     ``run``); the record holds the full solution. ``handover``: the main filter's (default:
     drawn per the scenario, which needs ``ideal``; otherwise ``ideal`` may be None);
     ``config``: :func:`session_config` (formed here when not given); ``carrier``: the
-    receiver's carrier observations of the session window (``correction.carrier_phase``)."""
+    receiver's carrier observations of the session window (``correction.carrier_phase``);
+    ``antenna_truth``: the true APC when it differs from the surveyed ``antenna`` the
+    estimator uses (``world.flexure``: ``Flight.true_antenna``; default ``antenna``)."""
     g = scn.geometry
     k0, k1 = session.k0, session.k1
     if handover is None:
@@ -184,12 +186,13 @@ def run_one_session(scn, truth, ideal, measured, spec, antenna, session, run: in
     lever_apc = antenna.a(t)
     lever_apc_rate = antenna.a_dot(t)
     true_k = traj_sim.trajectory_at(truth, slice(k0, k1 + 1))
-    true_pos_apc, true_vel_apc = sess_sim.apc_trajectory(true_k, antenna, np.array(g.imu_lever_m))
+    apc_true = antenna if antenna_truth is None else antenna_truth
+    true_pos_apc, true_vel_apc = sess_sim.apc_trajectory(true_k, apc_true, np.array(g.imu_lever_m))
     radar = None
     if scn.radar.enabled:
         # the kind radar bit for bit with the [world] radar switches off (world.radar_observation);
         # with radar.looks_hz more looks inside the session (world.radar_looks)
-        radar = world.radar_looks(scn, run, truth, antenna, session, true_pos_apc, true_vel_apc, true_k.C_e_b)
+        radar = world.radar_looks(scn, run, truth, apc_true, session, true_pos_apc, true_vel_apc, true_k.C_e_b)
     prev = (measured.dtheta_b[k0 - 1], measured.dvel_b[k0 - 1]) if k0 > 0 else None
     sol = run_session(handover, imu, g.imu_lever_m, lever_apc, lever_apc_rate, config, radar, prev, carrier)
     err = metrics.session_errors(t, sol.frame.C_f_e, sol.pos_apc_ksk_corr, sol.vel_apc_ksk_corr, sol.C_ksk_b_corr,
@@ -237,7 +240,10 @@ def execute(scn: scn_mod.Scenario, run: int = 0, progress: bool = False, keep_so
     ``extract``: a function of each session's full record (solution included), called as
     the session ends; its value is kept as ``record.extra`` (a campaign takes what it stores
     this way without keeping the solutions)."""
-    plan, truth, ideal, measured, spec, antenna, sessions = simulate_flight(scn, run)
+    flight = simulate_flight(scn, run)
+    plan, truth, ideal, measured, spec, antenna, sessions = flight
+    antenna_truth = flight.antenna_truth
+    del flight
     main = None
     hand = [None] * len(sessions)
     carrier = [None] * len(sessions)
@@ -257,7 +263,8 @@ def execute(scn: scn_mod.Scenario, run: int = 0, progress: bool = False, keep_so
     records = []
     t_start = time.monotonic()
     for i, s in enumerate(sessions):
-        rec = run_one_session(scn, truth, ideal, measured, spec, antenna, s, run, hand[i], config, carrier[i])
+        rec = run_one_session(scn, truth, ideal, measured, spec, antenna, s, run, hand[i], config, carrier[i],
+                              antenna_truth)
         carrier[i] = None  # ~0.1 MiB a session window: freed as the sessions go
         extra = extract(rec) if extract is not None else None
         records.append(dataclasses.replace(rec, extra=extra) if keep_solutions else rec.light(extra))

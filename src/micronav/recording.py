@@ -82,7 +82,7 @@ def _header(scn, pos0_e) -> ObsHeader:
 
 
 def _sessions_file(scn, flight, run, sow0) -> SessionsFile | None:
-    truth, antenna = flight.truth, flight.antenna
+    truth, antenna = flight.truth, flight.true_antenna  # the true APC (flexed with world.flexure)
     lever = np.array(scn.geometry.imu_lever_m)
     n = len(flight.sessions)
     idx = np.empty(n, dtype=np.int64)

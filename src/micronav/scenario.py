@@ -236,6 +236,39 @@ class WorldConfig(_Section):
     turbulence_sigma_mps: float | None = Field(None, gt=0.0, le=10.0, description="rms gust per axis (default: the "
                                                "intensity's at flight.h_m)")
     turbulence_max_frequency_hz: float = Field(3.0, gt=0.1, le=10.0, description="highest response component")
+    # airframe vibration at the (isolated) IMU mount: a broadband floor and engine lines, with coning and sculling
+    vibration: bool = False
+    vibration_floor_g2_per_hz: float = Field(1e-5, ge=0.0, le=1.0, description="linear acceleration PSD per axis")
+    vibration_floor_low_hz: float = Field(20.0, gt=0.0, le=1000.0)
+    vibration_floor_high_hz: float = Field(300.0, gt=0.0, le=1000.0, description="kept below ~350 Hz (the 200 Hz kernel)")
+    vibration_lines_hz: tuple[float, ...] = Field((160.0,), description="engine lines (turbofan N1)")
+    vibration_lines_rms_g: tuple[float, ...] = Field((0.01,), description="RMS per axis of each line")
+    vibration_rocking_radius_m: float = Field(0.3, gt=0.01, le=10.0, description="angular = linear / radius")
+    # the accelerometers' vibration rectification (second-order, g^2 sensitivity), on the vibration's force
+    imu_vibration_rectification: bool = False
+    imu_vre_ug_per_g2: float = Field(20.0, ge=0.0, le=1000.0, description="1 sigma per axis")
+    # structural flexure between the IMU and the antennas: a first bending mode and a thermal strain
+    flexure: bool = False
+    flexure_frequency_hz: float = Field(4.0, gt=0.1, le=50.0, description="first bending mode")
+    flexure_damping: float = Field(0.03, gt=0.0, lt=1.0)
+    flexure_floor_rms_m: float = Field(1e-4, ge=0.0, le=0.05, description="at the APC, body up, broadband")
+    flexure_load_m_per_g: float = Field(5e-4, ge=0.0, le=0.05, description="quasi-static, per g of vertical load")
+    flexure_gnss_ratio: float = Field(0.5, ge=-10.0, le=10.0, description="GNSS antenna's share of the mode")
+    flexure_thermal_strain_sigma: float = Field(2.3e-4, ge=0.0, le=0.01, description="23 ppm/K x 10 K")
+    flexure_thermal_tau_s: float = Field(1800.0, gt=1.0, le=1e6)
+
+    @model_validator(mode="after")
+    def _vibration_band(self):
+        if self.vibration_floor_low_hz >= self.vibration_floor_high_hz:
+            raise ValueError(f"vibration_floor_low_hz = {self.vibration_floor_low_hz!r} must be below "
+                             f"vibration_floor_high_hz = {self.vibration_floor_high_hz!r}")
+        if len(self.vibration_lines_hz) != len(self.vibration_lines_rms_g):
+            raise ValueError(f"vibration_lines_hz ({len(self.vibration_lines_hz)}) and vibration_lines_rms_g "
+                             f"({len(self.vibration_lines_rms_g)}) need the same length")
+        if any(not (0.0 < f <= 1000.0) for f in self.vibration_lines_hz) or any(
+                not (0.0 <= a <= 10.0) for a in self.vibration_lines_rms_g):
+            raise ValueError("vibration_lines_hz must lie in (0, 1000] Hz and vibration_lines_rms_g in [0, 10] g")
+        return self
 
 
 #: the switches of :class:`WorldConfig`, one per error source, in the order of docs/world.md

@@ -20,10 +20,11 @@ import numpy as np
 from micronav import scenario as scn_mod
 from micronav.core import earth
 from micronav.core.rotations import rotvec_to_dcm
-from micronav.core.types import GnssObservations
-from micronav.core.units import DEG
+from micronav.core.types import GnssObservations, ImuSamples
+from micronav.core.units import DEG, G0
 from micronav.gnss.constellation import NominalConstellation, default_broadcast
 from micronav.simulation import altimeter as alt_sim
+from micronav.simulation import flexure as flex_sim
 from micronav.simulation import gravity_field as grav_sim
 from micronav.simulation import gnss_receiver as gnss_sim
 from micronav.simulation import gnss_products
@@ -32,6 +33,7 @@ from micronav.simulation import radar as radar_sim
 from micronav.simulation import sessions as sess_sim
 from micronav.simulation import trajectory as traj_sim
 from micronav.simulation import turbulence as turb_sim
+from micronav.simulation import vibration as vib_sim
 from micronav.simulation.gnss_errors import oscillator_preset
 from micronav.simulation.jamming import JammerConfig
 from micronav.simulation.terrain import FlatTerrain
@@ -54,6 +56,8 @@ class Stream(IntEnum):
     RADAR_DOPPLER = 7  #: the hard world: the Doppler-centroid bias, per session (its scene)
     RADAR_NOISE = 8  #: the hard world: the radar's coloured noise over the flight
     TURBULENCE = 13  #: the hard world: the turbulence response's frequencies and amplitudes
+    VIBRATION = 14  #: the hard world: the vibration at the IMU mount (key 1 more: the accelerometers' VRE)
+    FLEXURE = 15  #: the hard world: the bending mode and thermal strain between the IMU and the antennas
     GNSS_PRODUCTS = 20  #: the errors of precise orbit and clock products (``gnss.products = 'precise'``)
 
 
@@ -79,6 +83,13 @@ class Flight:
     antenna: sess_sim.AntennaMotion
     sessions: list
     unit: object = None
+    antenna_truth: object = None  #: the true APC with ``world.flexure`` (a FlexedAntenna), else None
+
+    @property
+    def true_antenna(self):
+        """The APC the truth (session errors, radar) uses: flexed with ``world.flexure``,
+        else the surveyed ``antenna`` the estimators use."""
+        return self.antenna if self.antenna_truth is None else self.antenna_truth
 
     def __iter__(self):  # unpacks as the tuple callers used before
         return iter((self.plan, self.truth, self.ideal, self.measured, self.spec, self.antenna, self.sessions))
@@ -97,15 +108,7 @@ def simulate_flight(scn: scn_mod.Scenario, run: int = 0) -> Flight:
         leg_length=f["leg"] * f["speed"], bank=f["bank"], duration=f["duration"], angle_of_attack=f["aoa"],
     )
     w = scn.world
-    turb = None
-    if w.turbulence:
-        try:
-            turb = turb_sim.draw_turbulence(f["speed"], f["h"], rng(scn.seed, run, Stream.TURBULENCE),
-                                            intensity=w.turbulence_intensity, sigma_mps=w.turbulence_sigma_mps,
-                                            f_max_hz=w.turbulence_max_frequency_hz)
-        except ValueError as exc:
-            raise ValueError(f"scenario '{scn.name}': world.turbulence_intensity = {w.turbulence_intensity!r} at "
-                             f"flight.h_m = {scn.flight.h_m!r}: {exc} (world.turbulence_sigma_mps)") from None
+    turb = turbulence_of(scn, run)
     truth, ideal = traj_sim.generate_trajectory(plan, rate_hz=scn.imu.rate_hz, lazy=True, turbulence=turb)
     spec = scn_mod.build_imu_spec(scn.imu)
     unit = spec
@@ -115,6 +118,9 @@ def simulate_flight(scn: scn_mod.Scenario, run: int = 0) -> Flight:
                                      tau_log_sigma=w.imu_unit_tau_log_sigma)
     if w.gravity_field:
         ideal = grav_sim.add_gravity_disturbance(ideal, truth.C_n_b, gravity_disturbance_n(scn, truth, run))
+    vib_sq = None
+    if w.vibration:  # the IMU's own motion on its mount, a fact of the world: into the ideal increments
+        ideal, vib_sq = vib_sim.vibrate_increments(ideal, vibration_of(scn, run))
     r = rng(scn.seed, run, Stream.IMU)
     errors = imu_sim.worst_case_imu_errors(unit) if scn.imu.worst_case else imu_sim.draw_imu_errors(unit, r)
     sensed = ideal
@@ -123,6 +129,11 @@ def simulate_flight(scn: scn_mod.Scenario, run: int = 0) -> Flight:
         sensed = imu_sim.shift_increments(ideal, -(w.imu_time_offset_s + jitter))
     measured, _ = imu_sim.simulate_imu(sensed, errors, unit, r)
     del sensed
+    if w.imu_vibration_rectification and vib_sq is not None:  # a sensor error: after the unit's errors
+        k_vre = rng(scn.seed, run, Stream.VIBRATION, 1).normal(0.0, w.imu_vre_ug_per_g2 * 1e-6 / G0, 3)
+        measured = ImuSamples(measured.t, measured.dtheta_b,
+                              measured.dvel_b + vib_sim.rectification_increments(vib_sq, k_vre))
+    del vib_sq
     if w.imu_quantisation:
         measured = imu_sim.quantise_imu(measured, w.imu_dtheta_lsb_rad, w.imu_dvel_lsb_mps)
     g = scn.geometry
@@ -138,7 +149,47 @@ def simulate_flight(scn: scn_mod.Scenario, run: int = 0) -> Flight:
         sessions = sessions[: s.max_sessions]
     if not sessions:
         raise ValueError("scenario produces no mapping session: make flight.leg_s longer than sessions.duration_s")
-    return Flight(plan, truth, ideal, measured, spec, antenna, sessions, unit)
+    antenna_truth = flex_sim.FlexedAntenna(antenna, flexure_of(scn, run, turb)) if w.flexure else None
+    return Flight(plan, truth, ideal, measured, spec, antenna, sessions, unit, antenna_truth)
+
+
+def turbulence_of(scn: scn_mod.Scenario, run: int = 0):
+    """The flight's turbulence response (``world.turbulence``), or None."""
+    w = scn.world
+    if not w.turbulence:
+        return None
+    f = scn_mod.si_flight(scn.flight)
+    try:
+        return turb_sim.draw_turbulence(f["speed"], f["h"], rng(scn.seed, run, Stream.TURBULENCE),
+                                        intensity=w.turbulence_intensity, sigma_mps=w.turbulence_sigma_mps,
+                                        f_max_hz=w.turbulence_max_frequency_hz)
+    except ValueError as exc:
+        raise ValueError(f"scenario '{scn.name}': world.turbulence_intensity = {w.turbulence_intensity!r} at "
+                         f"flight.h_m = {scn.flight.h_m!r}: {exc} (world.turbulence_sigma_mps)") from None
+
+
+def vibration_of(scn: scn_mod.Scenario, run: int = 0) -> vib_sim.Vibration:
+    """The vibration at the IMU mount (``world.vibration_*``, docs/model.md (M-62))."""
+    w = scn.world
+    return vib_sim.draw_vibration(rng(scn.seed, run, Stream.VIBRATION), floor_g2_per_hz=w.vibration_floor_g2_per_hz,
+                                  floor_low_hz=w.vibration_floor_low_hz, floor_high_hz=w.vibration_floor_high_hz,
+                                  lines_hz=w.vibration_lines_hz, lines_rms_g=w.vibration_lines_rms_g,
+                                  rocking_radius_m=w.vibration_rocking_radius_m)
+
+
+def flexure_of(scn: scn_mod.Scenario, run: int = 0, turb=None) -> flex_sim.Flexure:
+    """The flexure of the APC's and the GNSS antenna's lever arms (``world.flexure_*``,
+    docs/model.md (M-66)); ``turb`` the flight's turbulence (its vertical load drives the mode)."""
+    w = scn.world
+    g = scn.geometry
+    imu = np.array(g.imu_lever_m)
+    return flex_sim.draw_flexure(rng(scn.seed, run, Stream.FLEXURE), scn_mod.si_flight(scn.flight)["duration"],
+                                 frequency_hz=w.flexure_frequency_hz, damping=w.flexure_damping,
+                                 floor_rms_m=w.flexure_floor_rms_m, load_m_per_mps2=w.flexure_load_m_per_g / G0,
+                                 turbulence=turb, gnss_ratio=w.flexure_gnss_ratio,
+                                 thermal_strain_sigma=w.flexure_thermal_strain_sigma,
+                                 thermal_tau_s=w.flexure_thermal_tau_s, lever_apc_b=np.array(g.apc_lever_m) - imu,
+                                 lever_gnss_b=np.array(scn.gnss.antenna_lever_m) - imu)
 
 
 #: m/s^2 per mGal
@@ -290,7 +341,12 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
     g = scn.gnss
     terrain = FlatTerrain(scn.altimeter.terrain_height_m)
     lever_gnss_b = np.array(g.antenna_lever_m) - np.array(scn.geometry.imu_lever_m)
-    ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_gnss_b)
+    if scn.world.flexure:  # the antenna's true arm flexes (docs/model.md (M-66)); the filter keeps the survey
+        d, d_dot = flexure_of(scn, run, turbulence_of(scn, run)).deflection(truth.t, "gnss")
+        ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_gnss_b + d, d_dot)
+        del d, d_dot
+    else:
+        ant_pos_e, ant_vel_e = traj_sim.lever_point(truth, lever_gnss_b)
     constellation = default_broadcast() if g.constellation == "broadcast" else NominalConstellation()
     mask = (g.mask_deg if mask_deg is None else mask_deg) * DEG
     rcfg = gnss_sim.GnssReceiverConfig(rate_hz=g.rate_hz, elevation_mask_rad=mask, dual_frequency=g.dual_frequency,
