@@ -309,3 +309,17 @@ def test_bad_vibration_input_one_line(item, key):
         _short(item)
     msg = str(e.value)
     assert "\n" not in msg and key in msg
+
+
+def test_nodes_follow_the_highest_frequency():
+    """A 600 Hz line (a turbofan's N2): the default node count grows with the frequency, and
+    the increments equal a 128-point rule's to rounding."""
+    vib = vib_sim.Vibration(np.array([2 * np.pi * 600.0]), np.array([[1e-5, 2e-5j, 0.0]]),
+                            np.array([[1e-7, 0.0, 1e-7j]]))
+    ideal = _still(200, (0.01, 0.0, 0.0), (0.0, G0, 0.0))
+    a, _ = vib_sim.vibrate_increments(ideal, vib)
+    b, _ = vib_sim.vibrate_increments(ideal, vib, nodes=128)
+    c, _ = vib_sim.vibrate_increments(ideal, vib, nodes=16)
+    np.testing.assert_allclose(a.dtheta_b, b.dtheta_b, rtol=0, atol=1e-21)
+    np.testing.assert_allclose(a.dvel_b, b.dvel_b, rtol=0, atol=1e-18)
+    assert np.abs(c.dtheta_b - b.dtheta_b).max() > 100 * np.abs(a.dtheta_b - b.dtheta_b).max()

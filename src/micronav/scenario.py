@@ -240,7 +240,7 @@ class WorldConfig(_Section):
     vibration: bool = False
     vibration_floor_g2_per_hz: float = Field(1e-5, ge=0.0, le=1.0, description="linear acceleration PSD per axis")
     vibration_floor_low_hz: float = Field(20.0, gt=0.0, le=1000.0)
-    vibration_floor_high_hz: float = Field(300.0, gt=0.0, le=1000.0, description="kept below ~350 Hz (the 200 Hz kernel)")
+    vibration_floor_high_hz: float = Field(300.0, gt=0.0, le=1000.0, description="above 350 Hz the kernel takes more nodes")
     vibration_lines_hz: tuple[float, ...] = Field((160.0,), description="engine lines (turbofan N1)")
     vibration_lines_rms_g: tuple[float, ...] = Field((0.01,), description="RMS per axis of each line")
     vibration_rocking_radius_m: float = Field(0.3, gt=0.01, le=10.0, description="angular = linear / radius")

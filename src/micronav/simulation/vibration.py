@@ -28,8 +28,8 @@ constant over the 5 ms)::
 d_dot)`` to second order in the vibration; the third order is (phi^3 w), 1e-12 rad/s at the
 world's values). The first-order terms are closed-form integrals of the sinusoids; the
 second-order ones (the coning term ``phi x phi_dot``, the sculling term ``phi x d_ddot``) by
-16-point Gauss-Legendre inside each interval, exact to ~1e-13 of themselves up to products at
-700 Hz at 200 Hz (the tests compare against a 96-point rule). The increments are therefore
+Gauss-Legendre inside each interval (16 points per 350 Hz of the highest component at 200 Hz;
+the tests compare 16 against 96 points up to 300 Hz). The increments are therefore
 the exact integrals of the rate and specific force the IMU's sensors see: the non-commuting
 part of the rotation is in them, and a strapdown with a coning and sculling correction
 follows the true (bounded) attitude and velocity, while one without them drifts by the
@@ -256,10 +256,16 @@ def _run_kernel(ideal: ImuSamples, vib: Vibration, nodes: int):
     return outs
 
 
-def vibrate_increments(ideal: ImuSamples, vib: Vibration, nodes: int = GL_NODES) -> tuple[ImuSamples, np.ndarray]:
+def vibrate_increments(ideal: ImuSamples, vib: Vibration, nodes: int | None = None) -> tuple[ImuSamples, np.ndarray]:
     """The increments of the IMU vibrating by ``vib`` on the airframe whose ideal increments
     are ``ideal`` (M-63), and ``int d_ddot^2 dt`` (N, 3) per interval ((m/s^2)^2 s, the input
-    of the rectification (M-65)). ``ideal.t`` must be uniform."""
+    of the rectification (M-65)). ``ideal.t`` must be uniform. ``nodes``: the Gauss-Legendre
+    nodes per interval of the second-order terms (default :data:`GL_NODES` per 350 Hz of the
+    highest component at 200 Hz, at least :data:`GL_NODES`)."""
+    if nodes is None:
+        dt = float(ideal.t[1] - ideal.t[0]) if len(ideal.t) > 1 else 0.005
+        f_max = float(np.max(vib.omega_radps)) / (2.0 * math.pi)
+        nodes = max(GL_NODES, int(math.ceil(GL_NODES * f_max * dt / (350.0 / 200.0))))
     dth, dv, sq = _run_kernel(ideal, vib, nodes)
     return ImuSamples(np.asarray(ideal.t, dtype=float).copy(), dth, dv), sq
 
