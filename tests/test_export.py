@@ -88,8 +88,9 @@ def test_sessions_file_holds_the_radar_looks_of_the_run(exported):
 
     sess = flight.sessions[1]
     tk = traj_sim.trajectory_at(flight.truth, slice(sess.k0, sess.k1 + 1))
-    pos, vel = sess_sim.apc_trajectory(tk, flight.antenna, np.array(scn.geometry.imu_lever_m))
-    want = world.radar_observation(scn, 0, flight.truth, flight.antenna, sess, pos[-1], vel[-1], tk.C_e_b[-1])
+    # the true APC: flexed with world.flexure (Flight.true_antenna), as the run forms it
+    pos, vel = sess_sim.apc_trajectory(tk, flight.true_antenna, np.array(scn.geometry.imu_lever_m))
+    want = world.radar_observation(scn, 0, flight.truth, flight.true_antenna, sess, pos[-1], vel[-1], tk.C_e_b[-1])
     got = s.radar_observation(1)
     assert got.v_los_mps == want.v_los_mps and got.sigma_mps == want.sigma_mps
     assert got.t == pytest.approx(sow0 + want.t, abs=1e-9)
