@@ -42,6 +42,7 @@ from micronav.gnss.constellation import default_broadcast
 from micronav.gnss.rinex_writer import ObsHeader, receiver_observables, write_nav, write_obs
 from micronav.io.export import FILES, Recording, write_recording
 from micronav.io.sessions_file import SessionsFile
+from micronav.simulation import gnss_receiver as gnss_sim
 from micronav.simulation import sessions as sess_sim
 from micronav.simulation import trajectory as traj_sim
 
@@ -119,7 +120,9 @@ def _config(scn, init) -> dict:
                  "gate_nsigma": m["gate_nsigma"],
                  # epochs at receiver time (module docstring); the simulated receiver reports the
                  # Doppler rate with the mean clock rate over the epoch (simulation.gnss_receiver)
-                 "time_tags": "receiver", "rate_source": "doppler", "rate_clock_mean": True},
+                 "time_tags": "receiver", "rate_source": "doppler", "rate_clock_mean": True,
+                 # its rates' sigma: the carrier loop's thermal noise from the C/N0, as it reports it
+                 "doppler_pll_bandwidth_hz": float(gnss_sim.GnssReceiverConfig().pll_bandwidth_hz)},
         "radar": {"sigma_mps": d["radar"]["sigma_mps"]},
         "session": {"node_step": d["correction"]["node_step"], "inflation": d["correction"]["inflation"]},
         "initial_state": {"t_gps_s": float(scn.gnss.gps_sow_s), "position_ecef_m": [float(x) for x in pos0],

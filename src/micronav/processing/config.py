@@ -116,6 +116,9 @@ class GnssSection(_Section):
     dll_spacing_chips: float = Field(0.5, gt=0.0, le=1.0)
     phase_sigma_m: float = Field(0.003, gt=0.0, le=1.0)
     doppler_sigma_mps: float = Field(0.05, gt=0.0, le=100.0)
+    doppler_pll_bandwidth_hz: float | None = Field(None, gt=0.0, le=100.0, description="the Doppler rate's sigma "
+                                                   "from the C/N0 by the PLL thermal formula with this loop "
+                                                   "bandwidth (None: doppler_sigma_mps)")
     pr_floor_m: float = Field(0.3, ge=0.0, le=100.0)
     prr_floor_mps: float = Field(0.005, ge=0.0, le=10.0)
     gf_slip_m: float = Field(0.05, gt=0.0, le=10.0)

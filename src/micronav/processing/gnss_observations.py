@@ -77,7 +77,9 @@ class GnssFormOptions:
     where the file has no C/N0; ``sigma_phase_m`` the carrier-phase sigma (the rate's sigma is
     ``sqrt(2) sigma_phase_m / D``), ``sigma_doppler_mps`` the Doppler rate's; ``gf_slip_m``
     the geometry-free jump that marks a cycle slip; ``rate_geometry_correction`` whether the
-    mean carrier rate is moved to the epoch (module docstring)."""
+    mean carrier rate is moved to the epoch (module docstring); ``doppler_pll_bandwidth_hz``
+    (None: ``sigma_doppler_mps``) the carrier loop's bandwidth, for the Doppler rate's sigma
+    from the C/N0 (:func:`doppler_sigma_mps`) where the carrier is tracked."""
 
     code: str = "C1"
     rate_source: str = "carrier"
@@ -90,6 +92,7 @@ class GnssFormOptions:
     sigma_doppler_mps: float = 0.05
     gf_slip_m: float = 0.05
     rate_geometry_correction: bool = True
+    doppler_pll_bandwidth_hz: float | None = None
 
     def __post_init__(self):
         if self.code not in ("C1", "P1"):
@@ -151,6 +154,18 @@ def dll_sigma_m(cn0_dbhz, bandwidth_hz: float, spacing_chips: float, integration
     cn0 = 10.0 ** (np.asarray(cn0_dbhz, dtype=float) / 10.0)
     d = spacing_chips
     return CHIP_CA_M * np.sqrt(bandwidth_hz * d / (2.0 * cn0) * (1.0 + 2.0 / ((2.0 - d) * integration_s * cn0)))
+
+
+def doppler_sigma_mps(cn0_dbhz, bandwidth_hz: float, interval_s: float, integration_s: float = 0.02):
+    """1-sigma (m/s) of a rate from the carrier loop's phase over one epoch ``interval_s``:
+    ``sqrt(2) lambda_1 / (2 pi) sigma_PLL / interval``, with the PLL's thermal phase jitter
+    (rad; Kaplan & Hegarty, *Understanding GPS*, 2nd ed., 2006, eq. 5.6)
+    ``sigma_PLL = sqrt(B / c/n0 (1 + 1 / (2 T c/n0)))``, ``c/n0 = 10^(C/N0 / 10)`` (the phase
+    noise of the two ends of the interval, independent; what micronav's simulated receiver
+    reports for its rates)."""
+    cn0 = 10.0 ** (np.asarray(cn0_dbhz, dtype=float) / 10.0)
+    s_pll = np.sqrt(bandwidth_hz / cn0 * (1.0 + 1.0 / (2.0 * integration_s * cn0)))
+    return np.sqrt(2.0) * s_pll * LAMBDA_L1 / (2.0 * np.pi) / interval_s
 
 
 def epoch_times(obs: ObsData, week0: int) -> np.ndarray:
@@ -289,6 +304,18 @@ def form_observations(obs: ObsData, src: SatelliteSource, rx_pos_e, week0: int,
         d1 = np.asarray(obs.get("D1"), dtype=float)
         prr = -LAMBDA_L1 * d1
         sig_prr = np.where(np.isfinite(d1), options.sigma_doppler_mps, np.nan)
+        if options.doppler_pll_bandwidth_hz is not None and M > 1:
+            cn0_d = np.asarray(obs.get("S1"), dtype=float)
+            pll = np.isfinite(d1) & np.isfinite(L1) & (cn0_d > 10.0) & (cn0_d < 70.0)
+            sig_prr = np.where(pll, doppler_sigma_mps(np.where(pll, cn0_d, 40.0), options.doppler_pll_bandwidth_hz,
+                                                      nominal), sig_prr)
+
+    t_out = t
+    if options.time_tags == "receiver":
+        # receiver-time tags on GPS time: the receiver clock of each epoch from its own
+        # pseudoranges at the approximate position (an error of 1 km there moves it by 3 us,
+        # the tag by 0.7 mm of flight at 200 m/s; a receiver's millisecond clock jumps are followed)
+        t_out = t - _epoch_clock_m(pr, ok, sat_pos, rx_mp, clk, iono, tropo) / C_LIGHT
 
     ch, S = assign_channels(ok)
     rows = np.nonzero(ch >= 0)
@@ -311,13 +338,26 @@ def form_observations(obs: ObsData, src: SatelliteSource, rx_pos_e, week0: int,
     has_phase = np.isfinite(phase) & ok
     mode = np.where(has_phase.any(axis=1), 0, np.where(ok.any(axis=1), 1, 2)).astype(np.int64)
     return GnssObservations(
-        t=t, prn=prn_out, sat_pos_e=place(sat_pos, trailing=(3,)), sat_vel_e=place(sat_vel, trailing=(3,)),
+        t=t_out, prn=prn_out, sat_pos_e=place(sat_pos, trailing=(3,)), sat_vel_e=place(sat_vel, trailing=(3,)),
         sat_clk_s=place(clk), sat_clk_drift=place(drift), iono_m=place(iono), tropo_m=place(tropo),
         elevation=place(el), pseudorange_m=place(pr), pseudorange_rate_mps=place(prr_ok),
         carrier_phase_cyc=place(phase), cn0_dbhz=place(cn0),
         sigma_pr_m=place(sig_pr), sigma_prr_mps=place(sig_prr),
         lock_count=place(lock, fill=0, dtype=np.int64), mode=mode,
     )
+
+
+def _epoch_clock_m(pr, ok, sat_pos, rx_mp, clk, iono, tropo) -> np.ndarray:
+    """The receiver clock's bias ``c dt_r`` (m) of each epoch (M,): the median over its
+    satellites of ``P - |r_sat - r_rx| + c dt_sv - I - T`` at the approximate position
+    ``rx_mp``; 0 at an epoch without a usable pseudorange."""
+    rho = np.linalg.norm(sat_pos - rx_mp, axis=-1)
+    b = np.where(ok, pr - rho + C_LIGHT * clk - iono - tropo, np.nan)
+    has = np.isfinite(b).any(axis=1)
+    out = np.zeros(len(b))
+    if has.any():
+        out[has] = np.nanmedian(b[has], axis=1)
+    return out
 
 
 def _carrier_rate_correction(src, prn_grid, t, D, wk, rx_mp, dt_r, alpha, beta, week0, iono_free):

@@ -183,7 +183,8 @@ def _spp_track(obs, src: SatelliteSource, t_obs, t_from, mask_rad):
     M = len(t_obs)
     step = max(1, int(round(_SPP_STEP_S / max(float(np.median(np.diff(t_obs))) if M > 1 else 1.0, 1e-3))))
     k_start = int(np.searchsorted(t_obs, t_from - 1e-6))
-    idx = np.unique(np.r_[np.arange(0, M, step), np.arange(k_start, min(M, k_start + 5))])
+    # the last epoch too: the track is held constant past the last solution
+    idx = np.unique(np.r_[np.arange(0, M, step), np.arange(k_start, min(M, k_start + 5)), M - 1])
     sub = _take_epochs(obs, idx)
     r = spp_mod.solve_spp(sub, src.eph, mask_rad)
     good = np.isin(r.flag, ("ok", "poor_geometry")) & np.isfinite(r.pos_e).all(axis=1)
@@ -297,7 +298,8 @@ def prepare(imu_path, imu_format: str, obs_path, nav_path, *, sp3_path=None, clk
     opts = GnssFormOptions(code=g.code, rate_source=g.rate_source, sigma_pr_m=g.pr_sigma_m,
                            sigma_phase_m=g.phase_sigma_m, sigma_doppler_mps=g.doppler_sigma_mps, gf_slip_m=g.gf_slip_m,
                            iono_free_rate=g.iono_free_rate, dll_bandwidth_hz=g.dll_bandwidth_hz,
-                           dll_spacing_chips=g.dll_spacing_chips, time_tags=g.time_tags)
+                           dll_spacing_chips=g.dll_spacing_chips, time_tags=g.time_tags,
+                           doppler_pll_bandwidth_hz=g.doppler_pll_bandwidth_hz)
     gnss = form_observations(obs, src, track, week0, opts, rx_clock_m=clock_track)
     inside = (gnss.t >= imu.t[0] - 1e-6) & (gnss.t <= imu.t[-1] + 1e-6)
     gnss = _epochs(gnss, np.flatnonzero(inside))
