@@ -70,7 +70,7 @@ class ProcessInputs:
     config: ProcessConfig
     alignment: dict
     spp: dict
-    clock0: tuple = (0.0, 0.0)
+    clock0: tuple | None = (0.0, 0.0)  # (bias m, drift m/s) at the start; None: the filter's, from the first epoch
 
 
 @dataclass(frozen=True)
@@ -311,6 +311,10 @@ def prepare(imu_path, imu_format: str, obs_path, nav_path, *, sp3_path=None, clk
             raise ProcessError(f"config [initial_state] t_gps_s = {cfg.initial_state.t_gps_s}: the IMU log starts at "
                                f"{float(imu.t[0]) - off} s; the initial state must be at the log's first sample")
     nav0, P0, info = _initial_state(cfg, imu, pos0, spec)
+    if cfg.initial_state is not None:
+        # an external system's state: the filter takes the receiver clock from the first epoch's
+        # residuals at that state (as the simulated runs do), not from the SPP solutions
+        clock0 = None
     inst = cfg.installation
     fcfg = MainFilterConfig.from_imu_spec(
         spec, lever_gnss_b=tuple(inst.lever_gnss_m), pr_floor_m=g.pr_floor_m, prr_floor_mps=g.prr_floor_mps,
