@@ -10,6 +10,10 @@ filter cannot tell where they came from:
 
 * **time base**: seconds of the GPS week of the first epoch (``t = (week - week0) 604800 +
   sow``): float64 keeps 1e-10 s there, where continuous GPS seconds (~1.4e9) keep only 2e-7 s;
+  tags at receiver time (``time_tags = 'receiver'``) go out on GPS time, ``t = tag - b / c``
+  with ``b`` the epoch's receiver clock from its own pseudoranges at ``rx_pos_e`` (the
+  filter's epoch is then the instant the antenna was where the ranges say: at 200 m/s a
+  0.2 ms clock offset is 3 cm along track otherwise; docs/io.md, "Round trip");
 * **transmit time** from the pseudorange, ``t_sv = t_rx - P / c`` (the satellite clock's
   reading, whatever the receiver clock's offset), then GPS time ``t_tx = t_sv - dt_sv(t_sv)``
   (``time_tags = 'gps'``: tags already in GPS time with the receiver clock only an additive
