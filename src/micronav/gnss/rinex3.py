@@ -36,6 +36,7 @@ from micronav.gnss._rinex_text import (
     _skip_blank,
 )
 from micronav.gnss.signals import CODE_FORM, code_ok
+from micronav.gnss._rinex3_fast import read_obs3_fast
 from micronav.gnss._rinex_records import (
     _NAV_FIELDS,
     _NAV_OPTIONAL,
@@ -168,6 +169,11 @@ def read_obs3(path: Path, lines: list[str], version: float, sysc: str, dev: _Dev
     all_codes: list[str] = []
     for codes in types_.values():
         all_codes += [c for c in codes if c not in all_codes]
+    fast = read_obs3_fast(lines, h_end, types_, all_codes)
+    if fast is not None:
+        weeks, sows, flags, clks, svs, obs, lli, ssi = fast
+        return _mixed(path, version, sysc, marker, approx, delta, interval, tsys, types_, weeks, sows, flags, clks,
+                      svs, obs, lli, ssi, dev, glo)
     weeks, sows, flags, clks, rows = [], [], [], [], []
     i, n, prev_epoch = h_end + 1, len(lines), None
     while True:
@@ -229,6 +235,12 @@ def read_obs3(path: Path, lines: list[str], version: float, sysc: str, dev: _Dev
     if not rows:
         raise RinexError(path, h_end + 2, "no observation epochs after the header")
     svs, obs, lli, ssi = _assemble(rows, all_codes)
+    return _mixed(path, version, sysc, marker, approx, delta, interval, tsys, types_, weeks, sows, flags, clks,
+                  svs, obs, lli, ssi, dev, glo)
+
+
+def _mixed(path, version, sysc, marker, approx, delta, interval, tsys, types_, weeks, sows, flags, clks, svs, obs,
+           lli, ssi, dev, glo) -> MixedObs:
     return MixedObs(
         path=str(path), version=version, file_system=sysc.strip() or "G", marker_name=marker,
         approx_pos_e=approx, antenna_delta_hen=delta,
