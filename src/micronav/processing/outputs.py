@@ -136,10 +136,12 @@ def fixed_point_csv(path: Path, header_lines: list[str], names: list[str], colum
     """Write ``columns`` as CSV with ``decimals`` fixed decimals each (NaN: an empty field).
 
     Written by hand because ``numpy.savetxt`` takes ~19 s for the 720 000 rows of an hour at
-    200 Hz (25 columns; ~2.7 s per 100 000 rows on the shared test machine) and pandas' writer
-    twice that: here the digits of every column are formed at once by integer arithmetic on
-    the rounded, scaled values (a chunk of rows at a time) and the padding squeezed out, about
-    ten times faster. Values must satisfy ``|x| 10^decimals < 9e18``."""
+    200 Hz (25 columns) and pandas' writer twice that: the rows are formed as bytes by a
+    numba kernel (:func:`micronav.io._fixed_csv.format_rows`: the digits of the rounded,
+    scaled integers), a chunk of rows at a time, ~0.1 us a field. Values must satisfy
+    ``|x| 10^decimals < 9e18``."""
+    from micronav.io._fixed_csv import format_rows
+
     n = len(columns[0]) if columns else 0
     with open(path, "wb") as fh:
         for line in header_lines:
@@ -147,42 +149,7 @@ def fixed_point_csv(path: Path, header_lines: list[str], names: list[str], colum
         fh.write((",".join(names) + "\n").encode())
         for a in range(0, n, chunk):
             b = min(n, a + chunk)
-            parts = []
-            for c, (col, d) in enumerate(zip(columns, decimals)):
-                parts.append(_format_column(np.asarray(col[a:b], dtype=float), d))
-                parts.append(np.full((b - a, 1), ord("\n" if c == len(columns) - 1 else ","), dtype=np.uint8))
-            mat = np.concatenate(parts, axis=1)
-            fh.write(mat[mat != 0].tobytes())
-
-
-def _format_column(x: np.ndarray, d: int) -> np.ndarray:
-    """(n, W) uint8 ASCII of ``x`` with ``d`` decimals, 0 bytes where padding."""
-    finite = np.isfinite(x)
-    xs = np.where(finite, x, 0.0)
-    scaled = np.rint(np.abs(xs) * 10.0**d).astype(np.int64)
-    neg = (xs < 0) & (scaled > 0)
-    n_int = 1
-    top = int(scaled.max()) if len(scaled) else 0
-    while 10 ** (n_int + d) <= top:
-        n_int += 1
-    n_dig = n_int + d
-    digits = np.empty((len(x), n_dig), dtype=np.int64)
-    v = scaled.copy()
-    for i in range(n_dig - 1, -1, -1):
-        v, digits[:, i] = np.divmod(v, 10)
-    chars = (digits + ord("0")).astype(np.uint8)
-    # leading zeros of the integer part (keep the one before the point)
-    lead = np.zeros((len(x), n_int), dtype=bool)
-    if n_int > 1:
-        lead[:, :-1] = np.cumsum(digits[:, : n_int - 1] != 0, axis=1) == 0
-    int_part = np.where(lead, 0, chars[:, :n_int]).astype(np.uint8)
-    sign = np.where(neg, ord("-"), 0).astype(np.uint8)[:, None]
-    pieces = [sign, int_part]
-    if d > 0:
-        pieces += [np.full((len(x), 1), ord("."), dtype=np.uint8), chars[:, n_int:]]
-    out = np.concatenate(pieces, axis=1)
-    out[~finite] = 0
-    return out
+            fh.write(format_rows([col[a:b] for col in columns], decimals))
 
 
 # ---------------------------------------------------------------------------------- netCDF
