@@ -12,7 +12,7 @@ from micronav.io._fixed_csv import format_rows
 def _python(x, d):
     if not np.isfinite(x):
         return ""
-    if abs(x) * 10.0**d >= 1e15:  # beyond 15 digits the scaled product's rounding may move the last one
+    if abs(x) * 10.0**d >= 1e12:  # beyond 12 digits the scaled product's rounding may move the last one
         digits = str(int(np.rint(abs(x) * 10.0**d))).rjust(d + 1, "0")
         return ("-" if x < 0 else "") + digits[: len(digits) - d] + ("." + digits[len(digits) - d:] if d else "")
     s = f"{x:.{d}f}"

@@ -57,7 +57,7 @@ def _format(x, decimals, pow10, pairs, out):
 
 def format_rows(columns: list[np.ndarray], decimals: list[int]) -> bytes:
     """The CSV rows of ``columns`` (each (n,), float) with ``decimals`` (0..22) fixed decimals
-    each (module docstring). ``|x| 10^d`` must stay below 9e18; below 1e15 the text is what
+    each (module docstring). ``|x| 10^d`` must stay below 9e18; below 1e12 the text is what
     Python's ``f"{x:.{d}f}"`` gives (beyond, the rounding of the scaled product may move the
     last digit, as in the numpy formatting before)."""
     x = np.column_stack([np.asarray(c, dtype=float) for c in columns])
