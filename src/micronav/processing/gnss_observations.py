@@ -10,6 +10,10 @@ filter cannot tell where they came from:
 
 * **time base**: seconds of the GPS week of the first epoch (``t = (week - week0) 604800 +
   sow``): float64 keeps 1e-10 s there, where continuous GPS seconds (~1.4e9) keep only 2e-7 s;
+  tags at receiver time (``time_tags = 'receiver'``) go out on GPS time, ``t = tag - b / c``
+  with ``b`` the epoch's receiver clock from its own pseudoranges at ``rx_pos_e`` (the
+  filter's epoch is then the instant the antenna was where the ranges say: at 200 m/s a
+  0.2 ms clock offset is 3 cm along track otherwise; docs/io.md, "Round trip");
 * **transmit time** from the pseudorange, ``t_sv = t_rx - P / c`` (the satellite clock's
   reading, whatever the receiver clock's offset), then GPS time ``t_tx = t_sv - dt_sv(t_sv)``
   (``time_tags = 'gps'``: tags already in GPS time with the receiver clock only an additive
@@ -77,7 +81,9 @@ class GnssFormOptions:
     where the file has no C/N0; ``sigma_phase_m`` the carrier-phase sigma (the rate's sigma is
     ``sqrt(2) sigma_phase_m / D``), ``sigma_doppler_mps`` the Doppler rate's; ``gf_slip_m``
     the geometry-free jump that marks a cycle slip; ``rate_geometry_correction`` whether the
-    mean carrier rate is moved to the epoch (module docstring)."""
+    mean carrier rate is moved to the epoch (module docstring); ``doppler_pll_bandwidth_hz``
+    (None: ``sigma_doppler_mps``) the carrier loop's bandwidth, for the Doppler rate's sigma
+    from the C/N0 (:func:`doppler_sigma_mps`) where the carrier is tracked."""
 
     code: str = "C1"
     rate_source: str = "carrier"
@@ -90,6 +96,7 @@ class GnssFormOptions:
     sigma_doppler_mps: float = 0.05
     gf_slip_m: float = 0.05
     rate_geometry_correction: bool = True
+    doppler_pll_bandwidth_hz: float | None = None
 
     def __post_init__(self):
         if self.code not in ("C1", "P1"):
@@ -151,6 +158,18 @@ def dll_sigma_m(cn0_dbhz, bandwidth_hz: float, spacing_chips: float, integration
     cn0 = 10.0 ** (np.asarray(cn0_dbhz, dtype=float) / 10.0)
     d = spacing_chips
     return CHIP_CA_M * np.sqrt(bandwidth_hz * d / (2.0 * cn0) * (1.0 + 2.0 / ((2.0 - d) * integration_s * cn0)))
+
+
+def doppler_sigma_mps(cn0_dbhz, bandwidth_hz: float, interval_s: float, integration_s: float = 0.02):
+    """1-sigma (m/s) of a rate from the carrier loop's phase over one epoch ``interval_s``:
+    ``sqrt(2) lambda_1 / (2 pi) sigma_PLL / interval``, with the PLL's thermal phase jitter
+    (rad; Kaplan & Hegarty, *Understanding GPS*, 2nd ed., 2006, eq. 5.6)
+    ``sigma_PLL = sqrt(B / c/n0 (1 + 1 / (2 T c/n0)))``, ``c/n0 = 10^(C/N0 / 10)`` (the phase
+    noise of the two ends of the interval, independent; what micronav's simulated receiver
+    reports for its rates)."""
+    cn0 = 10.0 ** (np.asarray(cn0_dbhz, dtype=float) / 10.0)
+    s_pll = np.sqrt(bandwidth_hz / cn0 * (1.0 + 1.0 / (2.0 * integration_s * cn0)))
+    return np.sqrt(2.0) * s_pll * LAMBDA_L1 / (2.0 * np.pi) / interval_s
 
 
 def epoch_times(obs: ObsData, week0: int) -> np.ndarray:
@@ -274,13 +293,26 @@ def form_observations(obs: ObsData, src: SatelliteSource, rx_pos_e, week0: int,
         d1 = np.asarray(obs.get("D1"), dtype=float)
         prr = -LAMBDA_L1 * d1
         sig_prr = np.where(np.isfinite(d1), options.sigma_doppler_mps, np.nan)
+        if options.doppler_pll_bandwidth_hz is not None and M > 1:
+            nominal = float(np.median(np.diff(t)))  # the receiver's epoch interval
+            cn0_d = np.asarray(obs.get("S1"), dtype=float)
+            pll = np.isfinite(d1) & np.isfinite(L1) & (cn0_d > 10.0) & (cn0_d < 70.0)
+            sig_prr = np.where(pll, doppler_sigma_mps(np.where(pll, cn0_d, 40.0), options.doppler_pll_bandwidth_hz,
+                                                      nominal), sig_prr)
+
+    t_out = t
+    if options.time_tags == "receiver":
+        # receiver-time tags on GPS time: the receiver clock of each epoch from its own
+        # pseudoranges at the approximate position (an error of 1 km there moves it by 3 us,
+        # the tag by 0.7 mm of flight at 200 m/s; a receiver's millisecond clock jumps are followed)
+        t_out = t - _epoch_clock_m(pr, ok, sat_pos, rx_mp, clk, iono, tropo) / C_LIGHT
 
     phase = np.where(np.isfinite(L1), L1, np.nan)
     cn0 = np.asarray(obs.get("S1"), dtype=float)
     cn0 = np.where((cn0 > 10.0) & (cn0 < 70.0), cn0, np.nan)  # dB-Hz; RINEX 2 receivers may write other units
     sig_pr = np.where(np.isfinite(cn0), dll_sigma_m(cn0, options.dll_bandwidth_hz, options.dll_spacing_chips),
                       options.sigma_pr_m)
-    return pack_observations(t, ok, prn_file, sat_pos, sat_vel, clk, drift, iono, tropo, el, pr, prr, phase, cn0,
+    return pack_observations(t_out, ok, prn_file, sat_pos, sat_vel, clk, drift, iono, tropo, el, pr, prr, phase, cn0,
                              sig_pr, sig_prr, lock)
 
 
@@ -338,6 +370,19 @@ def pack_observations(t, ok, prn_file, sat_pos, sat_vel, clk, drift, iono, tropo
         sigma_pr_m=place(sig_pr), sigma_prr_mps=place(sig_prr),
         lock_count=place(lock, fill=0, dtype=np.int64), mode=mode,
     )
+
+
+def _epoch_clock_m(pr, ok, sat_pos, rx_mp, clk, iono, tropo) -> np.ndarray:
+    """The receiver clock's bias ``c dt_r`` (m) of each epoch (M,): the median over its
+    satellites of ``P - |r_sat - r_rx| + c dt_sv - I - T`` at the approximate position
+    ``rx_mp``; 0 at an epoch without a usable pseudorange."""
+    rho = np.linalg.norm(sat_pos - rx_mp, axis=-1)
+    b = np.where(ok, pr - rho + C_LIGHT * clk - iono - tropo, np.nan)
+    has = np.isfinite(b).any(axis=1)
+    out = np.zeros(len(b))
+    if has.any():
+        out[has] = np.nanmedian(b[has], axis=1)
+    return out
 
 
 def _carrier_rate_correction(src, prn_grid, t, D, wk, rx_mp, dt_r, alpha, beta, week0, iono_free):

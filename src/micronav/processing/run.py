@@ -70,7 +70,7 @@ class ProcessInputs:
     config: ProcessConfig
     alignment: dict
     spp: dict
-    clock0: tuple = (0.0, 0.0)
+    clock0: tuple | None = (0.0, 0.0)  # (bias m, drift m/s) at the start; None: the filter's, from the first epoch
 
 
 @dataclass(frozen=True)
@@ -183,7 +183,8 @@ def _spp_track(obs, src: SatelliteSource, t_obs, t_from, mask_rad):
     M = len(t_obs)
     step = max(1, int(round(_SPP_STEP_S / max(float(np.median(np.diff(t_obs))) if M > 1 else 1.0, 1e-3))))
     k_start = int(np.searchsorted(t_obs, t_from - 1e-6))
-    idx = np.unique(np.r_[np.arange(0, M, step), np.arange(k_start, min(M, k_start + 5))])
+    # the last epoch too: the track is held constant past the last solution
+    idx = np.unique(np.r_[np.arange(0, M, step), np.arange(k_start, min(M, k_start + 5)), M - 1])
     if isinstance(src, SatelliteSource):
         r = spp_mod.solve_spp(_take_epochs(obs, idx), src.eph, mask_rad)
     else:  # the multi-GNSS inputs: the SPP of the same systems, signals and products
@@ -308,7 +309,8 @@ def prepare(imu_path, imu_format: str, obs_path, nav_path, *, sp3_path=None, clk
     opts = GnssFormOptions(code=g.code, rate_source=g.rate_source, sigma_pr_m=g.pr_sigma_m,
                            sigma_phase_m=g.phase_sigma_m, sigma_doppler_mps=g.doppler_sigma_mps, gf_slip_m=g.gf_slip_m,
                            iono_free_rate=g.iono_free_rate, dll_bandwidth_hz=g.dll_bandwidth_hz,
-                           dll_spacing_chips=g.dll_spacing_chips, time_tags=g.time_tags)
+                           dll_spacing_chips=g.dll_spacing_chips, time_tags=g.time_tags,
+                           doppler_pll_bandwidth_hz=g.doppler_pll_bandwidth_hz)
     if cfg.gnss.multi:
         gnss = gnss_multi.form_observations_multi(src, track, week0, opts, rx_clock_m=clock_track)
     else:
@@ -323,6 +325,10 @@ def prepare(imu_path, imu_format: str, obs_path, nav_path, *, sp3_path=None, clk
             raise ProcessError(f"config [initial_state] t_gps_s = {cfg.initial_state.t_gps_s}: the IMU log starts at "
                                f"{float(imu.t[0]) - off} s; the initial state must be at the log's first sample")
     nav0, P0, info = _initial_state(cfg, imu, pos0, spec)
+    if cfg.initial_state is not None:
+        # an external system's state: the filter takes the receiver clock from the first epoch's
+        # residuals at that state (as the simulated runs do), not from the SPP solutions
+        clock0 = None
     inst = cfg.installation
     fcfg = MainFilterConfig.from_imu_spec(
         spec, lever_gnss_b=tuple(inst.lever_gnss_m), pr_floor_m=g.pr_floor_m, prr_floor_mps=g.prr_floor_mps,
