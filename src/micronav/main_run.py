@@ -86,7 +86,8 @@ def run_main_algorithm(scn: scn_mod.Scenario, truth, measured: ImuSamples, spec,
     # --- estimation side
     cfg = MainFilterConfig.from_imu_spec(
         spec, lever_gnss_b=tuple(lever_gnss_b), pr_floor_m=m.pr_floor_m, prr_floor_mps=m.prr_floor_mps,
-        gate_nsigma=m.gate_nsigma, elevation_mask_rad=g.mask_deg * DEG,
+        gate_nsigma=m.gate_nsigma, elevation_mask_rad=g.mask_deg * DEG, delta_range=m.delta_range,
+        delta_range_floor_m=m.delta_range_floor_m,
     )
     result = run_main_filter(measured, obs, alt, nav0, initial_covariance(cfg, P0), cfg,
                              handover_times=[s.t0 for s in sessions],

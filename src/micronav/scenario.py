@@ -129,6 +129,9 @@ class MainFilterSettings(_Section):
     pr_floor_m: float = Field(0.3, ge=0.0, le=100.0)
     prr_floor_mps: float = Field(0.02, ge=0.0, le=10.0)
     gate_nsigma: float = Field(5.0, gt=0.0, le=1e6)
+    #: the epoch-to-epoch carrier phase in place of the rate where the carrier continues (docs/model.md (M-80)-(M-82))
+    delta_range: bool = False
+    delta_range_floor_m: float = Field(2e-4, ge=0.0, le=1.0)
 
 
 class HandoverConfig(_Section):

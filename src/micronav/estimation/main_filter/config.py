@@ -83,6 +83,14 @@ class MainFilterConfig:
     at the epoch interval D, the variance of white noise whose mean over many epochs
     matches the correlated one's.
 
+    Delta range (:mod:`micronav.estimation.measurements.delta_range`, docs/model.md
+    (M-80)–(M-82)): ``delta_range`` processes the epoch-to-epoch carrier phase of every channel
+    whose carrier continues, in place of its pseudorange rate; ``delta_range_floor_m`` (m) the
+    floor added in quadrature to its carrier noise for the unmodelled change of multipath and
+    atmosphere over one epoch (scaled by 1/sin(elevation) when ``floor_elevation_scaling``;
+    default 0.2 mm: a carrier multipath of ~1 mm at the zenith, ~5 mm low, with a correlation
+    time of ~10 s, changes by ``sigma sqrt(2 D / tau)`` = 0.14–0.7 mm over D = 0.1 s).
+
     Integrity (:mod:`micronav.estimation.integrity`): ``fde`` the satellite fault detection
     and exclusion thresholds (:class:`~micronav.estimation.integrity.FdeConfig`, None: off);
     ``imu_gap_accel_mps2``, ``imu_gap_rate_radps`` the 1-sigma of the unknown change of
@@ -131,6 +139,8 @@ class MainFilterConfig:
     reset_pos_sigma_m: float = 100.0
     reset_vel_sigma_mps: float = 10.0
     pr_noise_corr_s: float = 0.25
+    delta_range: bool = False
+    delta_range_floor_m: float = 2e-4
 
     def __post_init__(self):
         for f in fields(self):
@@ -278,6 +288,7 @@ _FIELD_KIND: dict[str, str] = {
     "range_bias_slots": "count>=0", "range_bias_retention_s": "positive", "fde": "fde",
     "imu_gap_accel_mps2": "sigma", "imu_gap_rate_radps": "sigma",
     "reset_pos_sigma_m": "sigma", "reset_vel_sigma_mps": "sigma", "pr_noise_corr_s": "sigma",
+    "delta_range": "flag", "delta_range_floor_m": "sigma",
 }
 _missing = {f.name for f in fields(MainFilterConfig)} ^ set(_FIELD_KIND)
 if _missing:  # a field added without saying what it must be

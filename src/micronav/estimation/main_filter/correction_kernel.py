@@ -26,6 +26,12 @@ from micronav.estimation.kalman_update import (
 _pr_rows_kernel = measurements.kernel("pseudorange")
 _prr_rows_kernel = measurements.kernel("pseudorange_rate")
 _alt_row_kernel = measurements.kernel("altimeter")
+_dr_rows_kernel = measurements.kernel("delta_range")
+_dr_merge = measurements.registered("delta_range").module.merge_rows
+_dr_record = measurements.registered("delta_range").module.record_kernel
+
+#: entries of the ``dr_par`` array of the delta-range argument ``dr`` of :func:`_correct_kernel`
+DR_ON, DR_FLOOR, DR_LAMBDA = range(3)
 
 
 #: entries of the ``info`` output of :func:`_correct_kernel`
@@ -40,7 +46,12 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
                     alt_terrain, alt_meas, alt_sigma, alt_lever_e, alt_floor, pr_floor, prr_floor, scaling, mask,
                     mean_rate, use_rates, gate2, min_sat, fde_on, chi2_tab, w_thr, max_excl, cusum_k, cusum_h,
                     bias_zthr, g_pos, g_neg, pr_infl, flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, sc_y,
-                    sc_H, sc_R, sc_flag, stats, info):
+                    sc_H, sc_R, sc_flag, stats, info, dr):
+    """``dr`` = (dr_par, phase_cyc, rec_ch, rec_rx): the delta range's switch, floor (m) and
+    wavelength (m) (``DR_*``), the epoch's carrier phase (cycles) and the previous epoch's
+    record (:mod:`~micronav.estimation.measurements.delta_range`, updated here)."""
+    dr_par, dr_phase, dr_rec_ch, dr_rec_rx = dr
+    dr_on = dr_par[DR_ON] != 0.0
     S = prn.shape[0]
     n = P.shape[0]
     icb, icp = cols[4], cols[6]
@@ -108,6 +119,16 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
             mr = _prr_rows_kernel(pc, vel, C, omega, clk, sc[2], interval, sc[1], mean_rate, lever, omega_e, prn,
                                   sat_pos, sat_vel, sat_drift, el, prr, sig_prr, prr_floor, scaling, mask, cols,
                                   c_light, chr_, yr, Hr, Rr)
+        if dr_on and m > 0:
+            # the delta ranges (M-80)-(M-82) in place of the rates of the channels whose carrier continues
+            yd = np.empty(S)
+            Hd = np.empty((S, n))
+            Rd = np.empty(S)
+            chd = np.empty(S, dtype=np.int64)
+            md = _dr_rows_kernel(pc, C, clk, sc[2], interval, lever, prn, sat_pos, sat_vel, sat_clk, sat_drift,
+                                 iono, tropo, el, dr_phase, sig_prr, lock, prev_prn, prev_lock, prev_valid, dr_rec_ch, dr_rec_rx,
+                                 dr_par[DR_FLOOR], scaling, mask, cols, c_light, dr_par[DR_LAMBDA], chd, yd, Hd, Rd)
+            mr = _dr_merge(yd, Hd, Rd, chd, md, yr, Hr, Rr, chr_, mr)
     # rows of the epoch
     prn_r = np.empty(m, dtype=np.int64)
     slot_r = np.empty(m, dtype=np.int64)
@@ -166,6 +187,9 @@ def _correct_kernel(pos, vel, C, omega, sc, rb, P, dx, has_gnss, dt_ctx, interva
             n_quar += 1
     for a in range(mr):
         prr_flag_ch[chr_[a]] = prr_flag[a]
+    if has_gnss and dr_on:
+        _dr_record(pos, C, dx, dt_ctx, vel, lever, prn, sat_pos, sat_vel, sat_clk, sat_drift, iono, tropo, dr_phase,
+                   cols, c_light, dr_par[DR_LAMBDA], dr_rec_ch, dr_rec_rx)
     if has_gnss:
         # delayed clock state: clock_bias_prev := clock_bias at this epoch (estimate, error, row of P)
         sc[2] = sc[0] + sc[1] * dt_capture

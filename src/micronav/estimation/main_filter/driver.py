@@ -331,6 +331,13 @@ def _run(imu, gnss, altimeter, nav0, P0, config, handover_times, terrain, clock,
     )
 
 
+def _dr_arg(flt: MainFilter, gnss, phase: np.ndarray) -> tuple:
+    """The delta range's argument of :func:`.loop_kernel.run_events`: the filter's switch and
+    record (:meth:`MainFilter._dr_args`) with the carrier phase of every epoch."""
+    par, _, rec_ch, rec_rx = flt._dr_args(gnss, 0) if phase.shape[1] else flt._dr_args(None, None)
+    return par, phase, rec_ch, rec_rx
+
+
 def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev_alt, ev_hand, ev_sc, gnss, alt,
                out_nav, out_ep, out_ho, cnt, correction_node, finish_correction, handover_node) -> None:
     """Walk the events in :func:`.loop_kernel.run_events`, doing in Python the nodes it hands
@@ -384,11 +391,13 @@ def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev
               np.ascontiguousarray(gnss.lock_count, dtype=np.int64))
         if mon is not None and g_prn.size and g_prn.max() >= 0:
             mon._ensure(g_prn[g_prn >= 0])
+        dr_phase = f64(gnss.carrier_phase_cyc)
     else:
         S = 0
         z2, z1, z3 = np.zeros((1, 0)), np.zeros(1), np.zeros((1, 0, 3))
         gn = (z1, np.zeros(1, dtype=np.int64), np.zeros((1, 0), dtype=np.int64), z3, z3, z2, z2, z2, z2, z2, z2, z2,
               z2, z2, np.zeros((1, 0), dtype=bool), np.zeros((1, 0), dtype=np.int64))
+        dr_phase = z2
     if alt is not None:
         al = (f64(alt[0]), f64(alt[1]), f64(alt[2]), np.asarray(alt_list, dtype=np.int64), f64(flt._lever_alt))
     else:
@@ -463,7 +472,8 @@ def _run_fused(flt: MainFilter, imu, filled, nodes, t_nodes, events, ev_gnss, ev
             (flt.pos_e, flt.vel_e, flt.C_e_b, flt.omega_ib_b), (flt.ba, flt.bg, flt._sc, flt.range_bias, prev),
             flt.P, flt.dx, (flt.slot_prn.astype(np.int64), flt._slot_sigma2, flt._slot_seen, cache_prn, cache_slot),
             (chp[0], chp[1], chp[2]), fs, iv, flt._g, flt._grad, flt._grad_at, flt._F0, flt._q, cf, ci, flt._cols,
-            flt._chi2, earth.OMEGA_IE_E, gn, al, terr, out_nav, out_ep, out_ho, (*buf0, g_pos, g_neg))
+            flt._chi2, earth.OMEGA_IE_E, gn, al, terr, out_nav, out_ep, out_ho, (*buf0, g_pos, g_neg),
+            _dr_arg(flt, gnss, dr_phase))
         # ---- unpack
         flt.t = float(fs[LK.FS_T])
         flt._t_prev_epoch = None if math.isnan(fs[LK.FS_TPREV]) else float(fs[LK.FS_TPREV])

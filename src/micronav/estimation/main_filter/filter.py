@@ -40,6 +40,8 @@ from micronav.estimation.main_filter.state import (
 from micronav.estimation import measurements
 from micronav.estimation.measurements.base import ScalarContext, kernel_columns
 from micronav.estimation.measurements.altimeter import AltimeterModel
+from micronav.estimation.measurements.carrier_phase import LAMBDA_L1
+from micronav.estimation.measurements.delta_range import N_REC_CH, N_REC_RX
 from micronav.estimation.measurements.pseudorange import PseudorangeModel
 from micronav.estimation.measurements.pseudorange_rate import PseudorangeRateModel
 from micronav.estimation.terrain_grid import TerrainGrid
@@ -187,6 +189,19 @@ class MainFilter(RangeBiasSlots):
         self._sky = None  # "none", "few", "ok": for the outage / partial-sky events
         self._sky_since = self.t
         self._structured = PG.structure_ok(F0, self._idx)
+        # ---- delta range (measurements.delta_range): switch, floor, wavelength; the previous epoch's record
+        self._dr_par = np.array([float(config.delta_range), config.delta_range_floor_m, LAMBDA_L1])
+        self._dr_rec = (np.full((0, N_REC_CH), np.nan), np.full(N_REC_RX, np.nan))
+
+    def _dr_args(self, obs, k: int | None) -> tuple:
+        """The ``dr`` argument of the fused correction at epoch ``k`` of ``obs`` (None: no epoch)."""
+        if k is None:
+            return self._dr_par, np.zeros(0), self._dr_rec[0], self._dr_rec[1]
+        S = obs.prn.shape[1]
+        if self._dr_rec[0].shape[0] != S:
+            self._dr_rec = (np.full((S, N_REC_CH), np.nan), np.full(N_REC_RX, np.nan))
+        return (self._dr_par, np.ascontiguousarray(obs.carrier_phase_cyc[k], dtype=float), self._dr_rec[0],
+                self._dr_rec[1])
 
     # ------------------------------------------------------------------ prediction
     def _gravity(self) -> tuple[np.ndarray, np.ndarray]:
@@ -469,7 +484,8 @@ class MainFilter(RangeBiasSlots):
             cfg.prr_clock_mean_rate, cfg.use_pseudorange_rate, gate2, cfg.min_satellites, on, self._chi2,
             fde.w_threshold if on else 0.0, fde.max_exclusions if on else 0, fde.cusum_k if on else 0.0,
             fde.cusum_h if on else math.inf, fde.bias_z if on else math.inf, g_pos, g_neg, self._pr_infl, flag_ch, z_ch,
-            bz_ch, prr_flag_ch, slip_ch, alt_flag, sc_y, sc_H, sc_R, np.empty(len(sc_y), dtype=np.int8), st, info)
+            bz_ch, prr_flag_ch, slip_ch, alt_flag, sc_y, sc_H, sc_R, np.empty(len(sc_y), dtype=np.int8), st, info,
+            self._dr_args(obs, k if has else None))
         if not has:
             return _stats(st)
         return self._node_post(obs, k, t, status, interval, tp, prn, slot_ch, quar_ch, flag_ch, z_ch, bz_ch, slip_ch,

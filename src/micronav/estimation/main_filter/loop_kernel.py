@@ -170,8 +170,10 @@ def _predict(k0, k1, imu_t, imu_dth, imu_dv, has_fill, gap, pos, vel, C, ba, bg,
 @njit(cache=True)
 def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, ev_sc, nodes, imu_t, imu_dth, imu_dv, has_fill, gap,
                nav, est, P, dx, slots, chprev, fs, iv, g_e, grad, grad_at, F0, q, cf, ci, cols, chi2_tab,
-               omega_e, gnss, alt, terr, out_nav, out_ep, out_ho, buf):
-    """Walk events i0, i0+1, ... (see the module docstring); return (exit code, event index)."""
+               omega_e, gnss, alt, terr, out_nav, out_ep, out_ho, buf, dr):
+    """Walk events i0, i0+1, ... (see the module docstring); return (exit code, event index).
+    ``dr`` = (dr_par, carrier phase (M, S) cycles, rec_ch, rec_rx): the delta range's
+    argument of the fused correction (:mod:`.correction_kernel`) with the phase of all epochs."""
     pos, vel, C, omega = nav
     ba, bg, sc, rb, prev = est
     slot_prn, slot_sigma2, slot_seen, cache_prn, cache_slot = slots
@@ -303,7 +305,7 @@ def run_events(i0, events, ev_k, ev_alt0, ev_alt1, ev_hand, ev_sc, nodes, imu_t,
                 lever_e, alt_floor, pr_floor, prr_floor, scaling != 0, mask, mean_rate != 0, use_rates != 0, gate2,
                 min_sat, mon_on, chi2_tab, w_thr, max_excl, cusum_k, cusum_h, bias_zthr, g_pos, g_neg, pr_infl,
                 flag_ch, z_ch, bz_ch, prr_flag_ch, slip_ch, alt_flag, no_sc_y, no_sc_H, no_sc_y, no_sc_flag, st,
-                info)
+                info, (dr[0], dr[1][k], dr[2], dr[3]))
             ex_f[1] = interval
             iv[IV_EXIT_K] = k
             # ---- the post-conditions (else Python finishes the node)

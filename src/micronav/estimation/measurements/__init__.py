@@ -8,7 +8,9 @@ processes them:
 * :data:`GROUP_FDE` -- per-satellite rows screened by the satellite fault detection and
   exclusion (:mod:`micronav.estimation.integrity`) before they are used: the pseudoranges;
 * :data:`GROUP_AFTER_FDE` -- per-satellite rows used only where the same channel's
-  :data:`GROUP_FDE` row was processed (not excluded): the pseudorange rates;
+  :data:`GROUP_FDE` row was processed (not excluded): the pseudorange rates and the delta
+  ranges (the epoch-to-epoch carrier phase, in place of a channel's rate where its carrier
+  continues);
 * :data:`GROUP_SCALAR` -- independent scalar updates after the GNSS rows of a node: the
   altimeter in the main filter, the radar line of sight and the carrier phase since the session
   start (a whole epoch at a time, its clock eliminated) in the session correction, and any
@@ -24,7 +26,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from types import ModuleType
 
-from micronav.estimation.measurements import altimeter, carrier_phase, pseudorange, pseudorange_rate, radar_los
+from micronav.estimation.measurements import (altimeter, carrier_phase, delta_range, pseudorange, pseudorange_rate,
+                                              radar_los)
 
 #: groups (see the module docstring)
 GROUP_FDE, GROUP_AFTER_FDE, GROUP_SCALAR = 0, 1, 2
@@ -52,6 +55,7 @@ class Registration:
 REGISTRY: tuple[Registration, ...] = (
     Registration("pseudorange", pseudorange, GROUP_FDE, "main"),
     Registration("pseudorange_rate", pseudorange_rate, GROUP_AFTER_FDE, "main"),
+    Registration("delta_range", delta_range, GROUP_AFTER_FDE, "main"),
     Registration("altimeter", altimeter, GROUP_SCALAR, "main"),
     Registration("radar_los_velocity", radar_los, GROUP_SCALAR, "session"),
     Registration("carrier_phase_tdcp", carrier_phase, GROUP_SCALAR, "session"),
