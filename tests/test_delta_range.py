@@ -176,7 +176,8 @@ def test_velocity_sigma_falls_to_the_carriers_level(carrier):
     e_ep = err[on.epoch_node][late]
     ratio = np.sqrt(np.mean((e_ep / on.sigma[late][:, L.vel]) ** 2, axis=0))
     assert np.all(ratio < 1.5), ratio
-    assert np.sqrt(np.mean(e_ep**2)) < np.sqrt(np.mean(err[off.epoch_node][late] ** 2))
+    e_off = (off.vel_e - c["vel"][k])[off.epoch_node][late]
+    assert np.sqrt(np.mean(e_ep**2)) < np.sqrt(np.mean(e_off**2)), (np.sqrt(np.mean(e_ep**2)), np.sqrt(np.mean(e_off**2)))
     # the delta ranges replace the rates (one per channel), and fit their sigma
     assert on.prr_used[late].min() == 8 and on.prr_rejected.sum() == 0
     assert 0.3 < on.nis_prr[late].sum() / on.prr_used[late].sum() < 1.5
