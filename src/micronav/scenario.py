@@ -132,6 +132,9 @@ class MainFilterSettings(_Section):
     gate_nsigma: float = Field(5.0, gt=0.0, le=1e6)
     rate_model: Literal["instantaneous", "epoch_mean"] = Field(
         "instantaneous", description="how the receiver forms its rates (docs/main_filter.md, (M-72))")
+    #: the epoch-to-epoch carrier phase in place of the rate where the carrier continues (docs/model.md (M-80)-(M-82))
+    delta_range: bool = False
+    delta_range_floor_m: float = Field(2e-4, ge=0.0, le=1.0)
 
 
 class HandoverConfig(_Section):
