@@ -317,6 +317,11 @@ class WorldConfig(_Section):
     # GNSS: the satellite clocks' short-term instability, white frequency noise (M-76)
     gnss_sat_clock_short_term: bool = False
     gnss_sat_clock_adev_1s: float = Field(1e-12, ge=0.0, le=1e-9, description="Allan deviation at 1 s")
+    # GNSS: the receiver oscillator's acceleration sensitivity, y = Gamma . f_b / g0 (M-86)-(M-87)
+    gnss_oscillator_g_sensitivity: bool = False
+    oscillator_g_sensitivity_per_g: float = Field(1e-9, ge=0.0, le=1e-7, description="|Gamma|, per g (a TCXO)")
+    oscillator_g_axis_b: tuple[float, float, float] | None = Field(
+        None, description="Gamma's direction in body axes; None: drawn uniform on the sphere per run")
     # airframe vibration at the (isolated) IMU mount: a broadband floor and engine lines, with coning and sculling
     vibration: bool = False
     vibration_floor_g2_per_hz: float = Field(1e-5, ge=0.0, le=1.0, description="linear acceleration PSD per axis")
@@ -337,6 +342,13 @@ class WorldConfig(_Section):
     flexure_gnss_ratio: float = Field(0.5, ge=-10.0, le=10.0, description="GNSS antenna's share of the mode")
     flexure_thermal_strain_sigma: float = Field(2.3e-4, ge=0.0, le=0.01, description="23 ppm/K x 10 K")
     flexure_thermal_tau_s: float = Field(1800.0, gt=1.0, le=1e6)
+
+    @model_validator(mode="after")
+    def _oscillator_axis(self):
+        a = self.oscillator_g_axis_b
+        if a is not None and (not all(math.isfinite(v) for v in a) or math.hypot(*a) == 0.0):
+            raise ValueError(f"world.oscillator_g_axis_b must be 3 finite values, not all zero, or None, got {a!r}")
+        return self
 
     @model_validator(mode="after")
     def _vibration_band(self):

@@ -71,6 +71,7 @@ class Stream(IntEnum):
     TROPOSPHERE = 21  #: the hard world: the troposphere's column, wet profile and gradient
     TERRAIN = 22  #: the hard world: the true ground's relief
     DEM = 23  #: the hard world: the errors of the installation's DEM
+    OSC_G = 24  #: the hard world: the direction of the receiver oscillator's g-sensitivity
 
 
 def rng(seed: int, run: int, stream: Stream, *more: int) -> np.random.Generator:
@@ -343,14 +344,23 @@ class MainSensors:
     dem: object | None = None  # dem.DemProduct: the installation's DEM (world.terrain_dem), else None
 
 
-def gnss_hard_world(scn: scn_mod.Scenario, origin_lat_lon, run: int = 0) -> gnss_atmo.GnssHardWorld | None:
+def gnss_hard_world(scn: scn_mod.Scenario, origin_lat_lon, run: int = 0,
+                    truth=None) -> gnss_atmo.GnssHardWorld | None:
     """The hard world's GNSS sources of ``[world]`` for run ``run`` (docs/world.md "GNSS"),
     each from its own stream; None when every one is off (the kind receiver, bit for bit).
     ``origin_lat_lon`` (rad): the ionosphere's reference pierce point, the receiver's zenith
-    at the start."""
+    at the start; ``truth``: the trajectory whose specific force ``f_b`` drives the
+    oscillator's g-sensitivity (``gnss_oscillator_g_sensitivity``); None (a receiver at rest,
+    the twin's station): its static 1 g is a constant frequency offset, left out."""
     w = scn.world
-    if not (w.gnss_rate_from_phase or w.ionosphere_daytime or w.troposphere_altitude or w.gnss_sat_clock_short_term):
+    if not (w.gnss_rate_from_phase or w.ionosphere_daytime or w.troposphere_altitude or w.gnss_sat_clock_short_term
+            or w.gnss_oscillator_g_sensitivity):
         return None
+    osc_g = None
+    if w.gnss_oscillator_g_sensitivity and truth is not None:  # (M-86)-(M-87): the airframe's specific force
+        axis = (gnss_atmo.random_unit_vector(rng(scn.seed, run, Stream.OSC_G)) if w.oscillator_g_axis_b is None
+                else np.asarray(w.oscillator_g_axis_b, dtype=float) / np.linalg.norm(w.oscillator_g_axis_b))
+        osc_g = gnss_atmo.oscillator_g_shift(truth.t, truth.f_b, w.oscillator_g_sensitivity_per_g * axis)
     iono = tropo = clk = None
     if w.ionosphere_daytime:
         iono = gnss_atmo.draw_iono_day(
@@ -367,7 +377,7 @@ def gnss_hard_world(scn: scn_mod.Scenario, origin_lat_lon, run: int = 0) -> gnss
     if w.gnss_sat_clock_short_term:
         clk = gnss_atmo.SatClockParams(w.gnss_sat_clock_adev_1s)
     return gnss_atmo.GnssHardWorld(w.gnss_rate_from_phase, iono, tropo, clk,
-                                   rng(scn.seed, run, Stream.SAT_CLOCK) if clk is not None else None)
+                                   rng(scn.seed, run, Stream.SAT_CLOCK) if clk is not None else None, osc_g)
 
 
 def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_deg: float | None = None,
@@ -401,7 +411,7 @@ def simulate_main_sensors(scn: scn_mod.Scenario, truth, run: int = 0, *, mask_de
                                    multipath_carrier_floor_m=0.0, multipath_carrier_amp_m=0.0)
     hooks = {"antenna": antenna, "slips": slips}
     jam = jammer if jammer is not None else jammer_config(scn)
-    hard = gnss_hard_world(scn, (truth.lat[0], truth.lon[0]), run)
+    hard = gnss_hard_world(scn, (truth.lat[0], truth.lon[0]), run, truth)
     l2 = gtruth = None
     if g.dual_frequency or g.products == "precise" or gnss_truth:
         # the L2 observations and the true satellite states come with the truth; only the

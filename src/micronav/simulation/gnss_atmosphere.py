@@ -23,6 +23,9 @@ simulation takes its old path, bit for bit):
 * ``gnss_sat_clock_short_term`` -- each satellite clock's short-term instability (M-76):
   white frequency noise, Allan deviation ``sigma_y(tau) = sigma_1 / sqrt(tau / 1 s)``, on top
   of the smooth broadcast clock error.
+* ``gnss_oscillator_g_sensitivity`` -- the receiver oscillator's acceleration sensitivity
+  (M-86)-(M-87): its fractional frequency gains ``Gamma . f_b / g0`` (``f_b`` the specific
+  force in body axes), its bias the integral; common to every channel (code, carrier, rate).
 
 Pure functions of explicit arrays and generators; :class:`GnssHardWorld` carries the values
 the world drew (``micronav.world`` builds it from ``[world]``, with its own random streams).
@@ -35,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from micronav.core.units import C_LIGHT
+from micronav.core.units import C_LIGHT, G0
 from micronav.gnss.models import F_L1, tropo_zenith_m
 
 __all__ = [
@@ -253,17 +256,46 @@ def sat_clock_white_fm(rng: np.random.Generator, n_epochs: int, n_sat: int, dt: 
     return x
 
 
+# ------------------------------------------------------- the oscillator's g-sensitivity (M-86)
+def oscillator_g_shift(t_s: np.ndarray, f_b: np.ndarray, gamma_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The receiver oscillator's acceleration-induced fractional frequency and clock bias on
+    the samples ``t_s`` (N,) of the specific force ``f_b`` (N, 3), m/s^2, body axes, for the
+    sensitivity vector ``gamma_b`` (3,), per g (body axes; ``|gamma_b|`` the datasheet's
+    figure): ``y = gamma_b . f_b / g0`` (M-86) and ``x = int_t0^t y dt`` (M-87), the
+    trapezoid on the samples, ``x[0] = 0``. Returns ``(x_s, y)``, both (N,)."""
+    t_s = np.asarray(t_s, dtype=float)
+    f_b = np.asarray(f_b, dtype=float)
+    gamma_b = np.asarray(gamma_b, dtype=float)
+    if t_s.ndim != 1 or f_b.shape != (t_s.size, 3) or gamma_b.shape != (3,):
+        raise ValueError(f"oscillator_g_shift: t_s (N,), f_b (N, 3), gamma_b (3,) expected, got {t_s.shape}, "
+                         f"{f_b.shape}, {gamma_b.shape}")
+    y = f_b @ gamma_b / G0
+    x = np.zeros(t_s.size)
+    if t_s.size > 1:
+        np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t_s), out=x[1:])
+    return x, y
+
+
+def random_unit_vector(rng: np.random.Generator) -> np.ndarray:
+    """A direction uniform on the sphere (a normalised isotropic Gaussian)."""
+    v = rng.standard_normal(3)
+    return v / np.linalg.norm(v)
+
+
 # ------------------------------------------------------------------------------ the carrier
 @dataclass(frozen=True)
 class GnssHardWorld:
     """What the world hands the receiver simulation (None: the source is off). ``tropo_rng``
-    draws nothing more here (the tropo values are drawn); ``clock_rng`` the clocks' walk."""
+    draws nothing more here (the tropo values are drawn); ``clock_rng`` the clocks' walk;
+    ``osc_g`` the receiver oscillator's g-sensitivity ``(x_s, y)`` of :func:`oscillator_g_shift`
+    on the receiver's input grid ``t`` (M-86)-(M-87)."""
 
     rate_from_phase: bool = False
     iono_day: IonoDayParams | None = None
     tropo: TropoAltitudeParams | None = None
     sat_clock: SatClockParams | None = None
     clock_rng: np.random.Generator | None = None
+    osc_g: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def any(self) -> bool:

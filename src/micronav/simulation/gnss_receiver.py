@@ -26,7 +26,8 @@ Measurement equations (receive time ``t``, GPS time ``gps_time0 + t``; channel o
   has no instantaneous value. The geometric part is instantaneous, unless the hard world's
   ``gnss_rate_from_phase`` (``hard``, :mod:`.gnss_atmosphere`, (M-72)) makes it ``D[rho]`` too.
   ``hard`` also adds the daytime ionosphere, the troposphere at altitude and the satellite
-  clocks' white frequency noise ((M-73)-(M-76)) to the truth, after the atmosphere kernel.
+  clocks' white frequency noise ((M-73)-(M-76)) to the truth, after the atmosphere kernel,
+  and the receiver oscillator's acceleration sensitivity (M-86)-(M-87) to ``dt_r``.
 * Carrier phase sign as RINEX and the real receiver data in ``tests/data/gnss``:
   ``lambda Phi`` follows the pseudorange (it *increases* with range), ``Pdot = -lambda f_D``.
   (The docstring of :class:`~micronav.core.types.GnssObservations` says "decreases": that
@@ -124,6 +125,7 @@ from micronav.gnss.models import (
     tropo_zenith_m,
 )
 from micronav.simulation.gnss_errors import (
+    ClockSeries,
     SmoothField,
     SmoothProcess,
     GaussMarkovStream,
@@ -215,6 +217,15 @@ _BLOCK_EPOCHS = 512
 _CHUNK_ROWS = 2048
 
 
+
+
+def _with_osc_g(clock: ClockSeries, osc_g, k_ep: np.ndarray, dt: float) -> ClockSeries:
+    """``clock`` (the epochs, one ``dt`` before the first included) plus the oscillator's
+    acceleration-induced bias and frequency ``osc_g = (x_s, y)`` on the input grid, taken at the
+    epochs ``k_ep`` (M-87); the sample before the first epoch continues it with ``y`` there."""
+    x_s, y = (np.asarray(v, dtype=float)[k_ep] for v in osc_g)
+    x_full = np.concatenate([[x_s[0] - y[0] * dt], x_s])
+    return ClockSeries(clock.bias_s + x_full, clock.drift + np.concatenate([[y[0]], y]))
 
 
 def _hard_block(hard, occ, p, el, az, lat, lon, s_rx, t_ep, h, same_prev, dt, rho_last, clk_x, W, iono_true):
@@ -362,6 +373,8 @@ def _simulate(antenna_pos_e, antenna_vel_e, t, gps_time0, constellation, config,
         bias0=config.clock_bias0_sigma_s * rng.standard_normal(),
         drift0=config.clock_drift0_sigma * rng.standard_normal(),
     )
+    if hard is not None and hard.osc_g is not None:  # the oscillator's g-sensitivity (M-86)-(M-87), no draw
+        clock = _with_osc_g(clock, hard.osc_g, k_ep, dt)
     b_r = clock.bias_s[1:]
     rcv_rate_mps = C_LIGHT * np.diff(clock.bias_s) / dt
     alpha = np.asarray(getattr(constellation, "iono_alpha", np.full(4, np.nan)), dtype=float)
