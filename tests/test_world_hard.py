@@ -59,13 +59,19 @@ def test_cli_unknown_switch_exit_2_one_line(capsys):
     assert len(err.splitlines()) == 1 and "world.wind" in err
 
 
+#: switches built on a branch whose line in paper-1h-hard.toml the coordinator adds at the merge
+#: (then removes the name here)
+NOT_YET_IN_HARD = frozenset({"gnss_oscillator_g_sensitivity"})
+
+
 def test_every_switch_off_by_default_and_on_in_paper_1h_hard():
     kind = scenario.load("paper-1h").world
     hard = scenario.load("paper-1h-hard").world
     assert scenario.WORLD_SOURCES  # one switch per source
+    assert NOT_YET_IN_HARD <= set(scenario.WORLD_SOURCES)
     for k in scenario.WORLD_SOURCES:
         assert getattr(kind, k) is False
-        assert getattr(hard, k) is True
+        assert getattr(hard, k) is (k not in NOT_YET_IN_HARD)
 
 
 # ------------------------------------------------------------------------------------------

@@ -79,13 +79,15 @@ def test_the_world_draws_a_unit_axis_per_run_and_takes_a_fixed_one():
     gam = np.linalg.lstsq(f_b / G0, ys[0], rcond=None)[0]  # the drawn Gamma, back from y = Gamma . f / g0
     assert abs(np.linalg.norm(gam) / 1e-9 - 1.0) < 1e-9
     fixed = scenario.load("paper-1h", ["flight.duration_s=60", "world.gnss_oscillator_g_sensitivity=true",
-                                       "world.oscillator_g_axis_b=[0,0,2]", "world.oscillator_g_sensitivity_per_g=3e-10"])
+                                       "world.oscillator_g_axis_b=[0,0,2]",
+                                       "world.oscillator_g_sensitivity_per_g=3e-10"])
     np.testing.assert_allclose(world.gnss_hard_world(fixed, (0.0, 0.0), 0, truth).osc_g[1], -3e-10, rtol=1e-12)
 
 
-@pytest.mark.parametrize("item,key", [("world.oscillator_g_sensitivity_per_g=-1", "world.oscillator_g_sensitivity_per_g"),
-                                      ("world.oscillator_g_axis_b=[0,0,0]", "world.oscillator_g_axis_b"),
-                                      ("world.oscillator_g_axis_b=[0,1]", "world.oscillator_g_axis_b")])
+@pytest.mark.parametrize("item,key", [
+    ("world.oscillator_g_sensitivity_per_g=-1", "world.oscillator_g_sensitivity_per_g"),
+    ("world.oscillator_g_axis_b=[0,0,0]", "world.oscillator_g_axis_b"),
+    ("world.oscillator_g_axis_b=[0,1]", "world.oscillator_g_axis_b")])
 def test_bad_input_is_one_line_naming_the_field(item, key):
     with pytest.raises(scenario.ScenarioError) as e:
         scenario.load("paper-1h", [item])

@@ -1,6 +1,6 @@
-"""The hard world's GNSS sources (docs/world.md "GNSS"; docs/model.md (M-72)-(M-76)), truth side.
+"""The hard world's GNSS sources (docs/world.md "GNSS"; docs/model.md (M-72)-(M-76), (M-86)-(M-87)), truth side.
 
-Four sources, each its own ``[world]`` switch, each off by default (then the receiver
+Five sources, each its own ``[world]`` switch, each off by default (then the receiver
 simulation takes its old path, bit for bit):
 
 * ``gnss_rate_from_phase`` -- the receiver's pseudorange rate is the mean over the epoch of
