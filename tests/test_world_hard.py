@@ -61,7 +61,7 @@ def test_cli_unknown_switch_exit_2_one_line(capsys):
 
 #: switches built on a branch whose line in paper-1h-hard.toml the coordinator adds at the merge
 #: (then removes the name here)
-NOT_YET_IN_HARD = frozenset({"gnss_oscillator_g_sensitivity"})
+NOT_YET_IN_HARD: frozenset = frozenset()
 
 
 def test_every_switch_off_by_default_and_on_in_paper_1h_hard():
