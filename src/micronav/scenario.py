@@ -242,6 +242,13 @@ class WorldConfig(_Section):
     turbulence_sigma_mps: float | None = Field(None, gt=0.0, le=10.0, description="rms gust per axis (default: the "
                                                "intensity's at flight.h_m)")
     turbulence_max_frequency_hz: float = Field(3.0, gt=0.1, le=10.0, description="highest response component")
+    # discrete "1 - cos" gusts (MIL-F-8785C 3.7.3), the same aircraft response; sigma of the turbulence's intensity
+    gusts: bool = False
+    gusts_rate_per_h: float = Field(6.0, ge=0.0, le=3600.0, description="Poisson rate of encounters")
+    gusts_half_length_min_m: float = Field(30.0, gt=0.0, le=5000.0, description="d_m, log-uniform from here")
+    gusts_half_length_max_m: float = Field(400.0, gt=0.0, le=5000.0, description="d_m, log-uniform up to here")
+    gusts_vertical_fraction: float = Field(0.8, ge=0.0, le=1.0, description="the rest lateral")
+    gusts_magnitude_factor: float = Field(2.0, gt=0.0, le=10.0, description="V_m / rms Dryden change over d_m")
     # terrain with relief (a fractional-Brownian surface) and the installation's DEM of it
     terrain_dem: bool = False
     terrain_rms_m: float = Field(50.0, ge=0.0, le=2000.0, description="RMS relief about altimeter.terrain_height_m")

@@ -37,6 +37,7 @@ from micronav.simulation import imu as imu_sim
 from micronav.simulation import radar as radar_sim
 from micronav.simulation import sessions as sess_sim
 from micronav.simulation import trajectory as traj_sim
+from micronav.simulation import gusts as gust_sim
 from micronav.simulation import turbulence as turb_sim
 from micronav.simulation import vibration as vib_sim
 from micronav.simulation.gnss_errors import oscillator_preset
@@ -71,6 +72,7 @@ class Stream(IntEnum):
     TROPOSPHERE = 21  #: the hard world: the troposphere's column, wet profile and gradient
     TERRAIN = 22  #: the hard world: the true ground's relief
     DEM = 23  #: the hard world: the errors of the installation's DEM
+    GUSTS = 25  #: the hard world: the discrete gusts' encounters, axes, lengths and signs
 
 
 def rng(seed: int, run: int, stream: Stream, *more: int) -> np.random.Generator:
@@ -166,18 +168,34 @@ def simulate_flight(scn: scn_mod.Scenario, run: int = 0) -> Flight:
 
 
 def turbulence_of(scn: scn_mod.Scenario, run: int = 0):
-    """The flight's turbulence response (``world.turbulence``), or None."""
+    """The flight's turbulence response (``world.turbulence``) with its discrete gusts
+    (``world.gusts``; alone: a turbulence of one zero component carries them), or None."""
     w = scn.world
-    if not w.turbulence:
+    if not (w.turbulence or w.gusts):
         return None
     f = scn_mod.si_flight(scn.flight)
     try:
-        return turb_sim.draw_turbulence(f["speed"], f["h"], rng(scn.seed, run, Stream.TURBULENCE),
-                                        intensity=w.turbulence_intensity, sigma_mps=w.turbulence_sigma_mps,
-                                        f_max_hz=w.turbulence_max_frequency_hz)
+        sigma = (turb_sim.dryden_sigma_mps(f["h"], w.turbulence_intensity) if w.turbulence_sigma_mps is None
+                 else w.turbulence_sigma_mps)
+        turb = (turb_sim.draw_turbulence(f["speed"], f["h"], rng(scn.seed, run, Stream.TURBULENCE),
+                                         intensity=w.turbulence_intensity, sigma_mps=w.turbulence_sigma_mps,
+                                         f_max_hz=w.turbulence_max_frequency_hz) if w.turbulence else
+                turb_sim.Turbulence(np.ones(1), np.zeros((1, len(turb_sim.CHANNELS))), sigma, f["speed"],
+                                    turb_sim.isa_density_kgpm3(f["h"])))
     except ValueError as exc:
         raise ValueError(f"scenario '{scn.name}': world.turbulence_intensity = {w.turbulence_intensity!r} at "
                          f"flight.h_m = {scn.flight.h_m!r}: {exc} (world.turbulence_sigma_mps)") from None
+    if not w.gusts:
+        return turb
+    if w.gusts_half_length_min_m > w.gusts_half_length_max_m:
+        raise ValueError(f"scenario '{scn.name}': world.gusts_half_length_min_m = {w.gusts_half_length_min_m!r} "
+                         f"must be <= world.gusts_half_length_max_m = {w.gusts_half_length_max_m!r}")
+    g = gust_sim.draw_gusts(f["duration"], f["speed"], turb.rho_kgpm3, sigma, rng(scn.seed, run, Stream.GUSTS),
+                            rate_per_h=w.gusts_rate_per_h, half_length_min_m=w.gusts_half_length_min_m,
+                            half_length_max_m=w.gusts_half_length_max_m,
+                            vertical_fraction=w.gusts_vertical_fraction, magnitude_factor=w.gusts_magnitude_factor,
+                            aircraft=turb.aircraft)
+    return dataclasses.replace(turb, gusts=g)
 
 
 def vibration_of(scn: scn_mod.Scenario, run: int = 0) -> vib_sim.Vibration:

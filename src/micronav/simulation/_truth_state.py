@@ -131,18 +131,39 @@ def _turbulent_truth(sched, pos, plan, turb, tau, chunk, lazy, dtheta, dvel) -> 
         i1 = min(i0 + chunk, n)  # intervals i0..i1-1 need samples i0..i1 (one shared)
         m = i1 - i0
         E = table[: m + 1] * turb.phasors(tau[i0])  # samples i0..i1
-        st = _state_turbulent(sched, pos, plan, tau[i0 : i1 + 1], turb, turb.from_phasors(E))
+        ts = tau[i0 : i1 + 1]
+        st = _state_turbulent(sched, pos, plan, ts, turb, turb.with_gusts(ts, turb.from_phasors(E)))
         for k in keys:
             out[k][i0 : i1 + 1] = st[k]
         a, b = tau[i0:i1], tau[i0 + 1 : i1 + 1]
         h, mid = 0.5 * (b - a), 0.5 * (b + a)
         tau_nodes = (mid[:, None] + h[:, None] * _LOB_X[None, 1:3]).ravel()
         E_nodes = (E[:-1, None, :] * node_rot[None, :, :]).reshape(-1, E.shape[1])
-        sn = _state_turbulent(sched, pos, plan, tau_nodes, turb, turb.from_phasors(E_nodes))
+        sn = _state_turbulent(sched, pos, plan, tau_nodes, turb, turb.with_gusts(tau_nodes, turb.from_phasors(E_nodes)))
         w, f = st["omega_ib_b"], st["f_b"]
         w_in = sn["omega_ib_b"].reshape(-1, 2, 3).sum(axis=1)
         f_in = sn["f_b"].reshape(-1, 2, 3).sum(axis=1)
         hw = h[:, None]
         dtheta[i0:i1] = hw * (_LOB_W[0] * (w[:-1] + w[1:]) + _LOB_W[1] * w_in)
         dvel[i0:i1] = hw * (_LOB_W[0] * (f[:-1] + f[1:]) + _LOB_W[1] * f_in)
+    _split_at_edges(sched, pos, plan, turb, tau, dtheta, dvel)
     return out
+
+
+def _split_at_edges(sched, pos, plan, turb, tau, dtheta, dvel):
+    """The increments of the intervals that hold a discrete gust's edge (where the rates'
+    second derivative jumps, ``turbulence.Turbulence.breakpoints``) again, the 4-node Lobatto
+    rule on each piece between the edges, so that they stay exact (docs/world.md ``world.gusts``)."""
+    edges = turb.breakpoints()
+    edges = edges[(edges > tau[0]) & (edges < tau[-1])]
+    if edges.size == 0:
+        return
+    for i in np.unique(np.searchsorted(tau, edges, side="right") - 1):
+        cuts = np.concatenate([[tau[i]], edges[(edges > tau[i]) & (edges < tau[i + 1])], [tau[i + 1]]])
+        a, b = cuts[:-1], cuts[1:]
+        h, mid = 0.5 * (b - a), 0.5 * (b + a)
+        nodes = (mid[:, None] + h[:, None] * _LOB_X[None, :]).ravel()
+        st = _state_turbulent(sched, pos, plan, nodes, turb)
+        wts = h[:, None] * _LOB_W[None, :]
+        dtheta[i] = np.einsum("pj,pjc->c", wts, st["omega_ib_b"].reshape(-1, 4, 3))
+        dvel[i] = np.einsum("pj,pjc->c", wts, st["f_b"].reshape(-1, 4, 3))

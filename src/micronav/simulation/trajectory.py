@@ -252,11 +252,16 @@ class _Position:
 
     def __init__(self, sched: _Schedule, plan: FlightPlan, t_end: float, turb=None):
         self.y0 = np.array([plan.lat, plan.lon, plan.h])
-        bp = np.concatenate([sched.speed.breakpoints(), sched.track.breakpoints(), sched.fpa.breakpoints()])
+        bp = np.concatenate([sched.speed.breakpoints(), sched.track.breakpoints(), sched.fpa.breakpoints()]
+                            + ([] if turb is None else [turb.breakpoints()]))
         bp = np.unique(np.concatenate([[0.0, t_end], bp[(bp > 0.0) & (bp < t_end)]]))
         self.sched = sched
         self._ch = _channel_arrays(sched)
         self.turb = turb
+        g = None if turb is None else turb.gusts
+        z = np.zeros(0)
+        self._gust_args = ((z, z, z, z, z, np.zeros((0, 3)), np.zeros((0, 3))) if g is None else
+                           (g.t_on, g.t_off, g.t_ref, g._lam_re, g._lam_im, g._path_re, g._path_im))
         ts_list, interp = [], []
         y = np.zeros(3)  # deviations from the start, for a meaningful relative tolerance
         for a, b in zip(bp[:-1], bp[1:]):
@@ -289,7 +294,7 @@ class _Position:
         (:mod:`micronav.simulation.turbulence`; one numba kernel, the same geodesy as :meth:`_rhs`)."""
         t = self.turb
         return np.array(_tk.turbulent_geodetic_rates(float(tau), np.asarray(y, dtype=float), *self._ch, self.y0,
-                                                     t.omega_radps, t._path_re, t._path_im))
+                                                     t.omega_radps, t._path_re, t._path_im, *self._gust_args))
 
     def batched(self, tau: np.ndarray) -> np.ndarray:
         """:meth:`__call__` for many segments at once: the DOP853 dense outputs' polynomial

@@ -229,6 +229,9 @@ class Turbulence:
     speed_mps: float
     rho_kgpm3: float
     aircraft: AircraftResponse = AircraftResponse()
+    #: the discrete gusts' response (:class:`micronav.simulation.gusts.Gusts`, ``world.gusts``), added
+    #: to the sinusoids' wherever the perturbations are evaluated; None: none
+    gusts: object = None
 
     def __post_init__(self):
         w = np.asarray(self.omega_radps, dtype=float)
@@ -270,13 +273,26 @@ class Turbulence:
         x, xd, xdd = (np.empty((tau.size, k)) for _ in range(3))
         for i0 in range(0, tau.size, block):
             sl = slice(i0, i0 + block)
-            x[sl], xd[sl], xdd[sl] = self.from_phasors(self.phasors(tau[sl]))
+            x[sl], xd[sl], xdd[sl] = self.with_gusts(tau[sl], self.from_phasors(self.phasors(tau[sl])))
         return x, xd, xdd
+
+    def with_gusts(self, tau, pert):
+        """``pert`` (x, x_dot, x_ddot) at ``tau`` plus the discrete gusts' response there (itself without gusts)."""
+        if self.gusts is None:
+            return pert
+        g = self.gusts.evaluate(tau)
+        return tuple(a + b for a, b in zip(pert, g))
+
+    def breakpoints(self) -> np.ndarray:
+        """Where the perturbations' third derivative jumps (the gusts' edges); empty without gusts."""
+        return np.zeros(0) if self.gusts is None else self.gusts.breakpoints()
 
     def path_channels(self, tau: float) -> tuple[float, float, float]:
         """(dV, dchi, dfpa) at one plan time (the position integrator's right-hand side)."""
         ph = self.omega_radps * float(tau)
         v = np.cos(ph) @ self._path_re - np.sin(ph) @ self._path_im
+        if self.gusts is not None:
+            v = v + self.gusts.evaluate(np.array([float(tau)]))[0][0, :3]
         return float(v[0]), float(v[1]), float(v[2])
 
 
