@@ -41,6 +41,7 @@ def test_polynomial_response_is_the_turbulence_frequency_response(axis, col):
     np.testing.assert_allclose(Hp, T.response_matrix(w, V, RHO)[:, :, col], rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")  # lsim of a numerator with a zero lead
 @pytest.mark.parametrize("axis, d_m", [("vertical", 30.0), ("vertical", 400.0), ("lateral", 120.0)])
 def test_one_gust_response_against_numerical_integration(axis, d_m):
     vm, t0 = 5.0, 2.0
