@@ -63,9 +63,12 @@ def test_every_switch_off_by_default_and_on_in_paper_1h_hard():
     kind = scenario.load("paper-1h").world
     hard = scenario.load("paper-1h-hard").world
     assert scenario.WORLD_SOURCES  # one switch per source
+    #: switches built on a branch whose line the coordinator adds to the hard tomls at the merge
+    #: (h/gust: ``gusts = true``); remove the name here when the toml has it
+    pending = {"gusts"}
     for k in scenario.WORLD_SOURCES:
         assert getattr(kind, k) is False
-        assert getattr(hard, k) is True
+        assert getattr(hard, k) is (k not in pending)
 
 
 # ------------------------------------------------------------------------------------------
