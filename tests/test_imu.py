@@ -450,3 +450,20 @@ def test_history_sums_are_formed_on_read_and_the_time_axis_is_shared():
         hist.bias_accel_b = None
     with pytest.raises(TypeError):
         imu.ImuErrorHistory(hist.t, hist.gm_accel_b, hist.gm_gyro_b)  # the sums stay required fields
+
+
+def test_gauss_markov_path_takes_the_kernel_on_a_long_flights_time_grid(monkeypatch):
+    # at 10 h the steps of t0 + k / 200 jitter by the tags' rounding (~2 ulp of 36 000 s):
+    # uniform steps all the same, not the Python loop for non-uniform ones (issue 14, 10 h)
+    t = 36000.0 + np.arange(4001) * DT
+    dt = np.diff(t)
+    assert np.ptp(dt) > 1e-9 * dt.mean()  # what the former bound took for non-uniform steps
+
+    def no_loop(*args):
+        raise AssertionError("the non-uniform loop ran on a uniform grid")
+
+    monkeypatch.setattr(imu, "_gauss_markov_loop", no_loop)
+    x0 = np.array([1.0, -2.0, 0.5])
+    got = imu._gauss_markov_path(x0, 1.5, 0.3, dt, np.random.default_rng(3))
+    ref = imu._gauss_markov_path(x0, 1.5, 0.3, np.full(4000, dt.mean()), np.random.default_rng(3))
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)

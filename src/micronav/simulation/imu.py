@@ -475,7 +475,10 @@ def _gauss_markov_path(x0, sigma, tau, dt, rng):
     if sigma == 0.0 and not np.any(x0):
         return np.zeros((n + 1, 3))
     mean_dt = float(np.mean(dt)) if n else 0.0
-    if n and np.ptp(dt) <= 1e-9 * mean_dt:
+    # uniform up to the rounding of the time tags: differences of k / rate jitter by ~2 ulp of
+    # the flight's end time (1.5e-11 s at 10 h, 3e-9 of a 5 ms step), which a bound of 1e-9
+    # took for non-uniform steps past ~5 h and sent 7.2 million steps through the Python loop
+    if n and np.ptp(dt) <= 1e-6 * mean_dt:
         phi, q = gauss_markov_discrete(sigma, tau, mean_dt)
         x = np.empty((n + 1, 3))
         x[0] = x0
